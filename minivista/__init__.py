@@ -1,0 +1,5 @@
+"""minivista: a notebook-first reference implementation of VISTA (Video-Injected Stylized Text-to-Animation)."""
+
+from .config import Scale, artifact_dir, get_scale
+
+__all__ = ["Scale", "artifact_dir", "get_scale"]

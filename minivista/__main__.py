@@ -1,0 +1,62 @@
+"""python -m minivista main --scale small --seed 0 --out outputs
+
+`main` builds the synthetic world (or reuses it), renders clips of the paper's five styles, and
+writes an animation and a summary into --out. Later stages add training and sampling commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import SCALES, artifact_dir, get_scale
+
+
+def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
+    from data_synth import PAPER_STYLES, build_datasets
+
+    from .io import atomic_write_json
+    from .render import Renderer
+    from .viewing import animate_skeletons, save_gif
+
+    scale = get_scale(scale_name, seed)
+    print(scale.describe())
+    start = time.perf_counter()
+    world = artifact_dir(scale) / "world"
+    summary = build_datasets(world, scale)
+    print(f"world: {world} ({json.dumps(summary['counts'])})")
+    out.mkdir(parents=True, exist_ok=True)
+    walks = [f"{style}_FW_000" for style in ("neutral",) + PAPER_STYLES]
+    motions = [np.load(world / "style" / "new_joints" / f"{clip}.npy") for clip in walks]
+    with Renderer(scale.render) as renderer:
+        videos = {clip: renderer.render_views(motion) for clip, motion in zip(walks, motions)}
+    strip = np.concatenate([np.concatenate(list(v[:, len(v[0]) // 2]), axis=0) for v in videos.values()], axis=1)
+    from PIL import Image
+    Image.fromarray(strip).save(out / "styles_front_left.png")
+    gif = save_gif(animate_skeletons(motions, titles=walks, stride=2), out / "styles_walk.gif", fps=10)
+    result = {"scale": scale.name, "seed": seed, "world": str(world), "counts": summary["counts"],
+              "rendered_clips": list(videos), "animation": str(gif), "frames_png": str(out / "styles_front_left.png"),
+              "seconds": round(time.perf_counter() - start, 1)}
+    atomic_write_json(out / "summary.json", result)
+    print(f"animation: {gif}\nrenders: {out / 'styles_front_left.png'}\nsummary: {out / 'summary.json'}")
+    return result
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m minivista")
+    commands = parser.add_subparsers(dest="command", required=True)
+    job = commands.add_parser("main", help="build the world, render the paper's styles, write an animation and a summary")
+    job.add_argument("--scale", choices=sorted(SCALES), default=None, help="default: $MINIVISTA_SCALE or small")
+    job.add_argument("--seed", type=int, default=0)
+    job.add_argument("--out", type=Path, default=Path("outputs"))
+    args = parser.parse_args(argv)
+    if args.command == "main":
+        main_job(args.scale, args.seed, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Named scales: one argument or the MINIVISTA_SCALE environment variable picks every size.
+
+`ci` is tiny, for continuous integration; `small` is the default that students run and the
+reproduction uses. Configs are typed dataclasses, printed wherever results are shown.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+
+SCALE_ENV = "MINIVISTA_SCALE"
+DEFAULT_SCALE = "small"
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    content_motions: int = 4000        # neutral motions in the content set (stands in for HumanML3D)
+    clips_per_style_code: int = 24     # style-set clips for each (style, 100STYLE content code)
+    transfer_sources: int = 60         # held-out neutral motions, each also rendered in every style
+    captions_per_motion: int = 3       # HumanML3D has about 3
+    split_fractions: tuple = (0.8, 0.1, 0.1)  # train, val, test
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    resolution: int = 64               # square frames, pixels
+    frame_stride: int = 2              # render every n-th motion frame (20 fps / 2 = 10 fps)
+    limb_radius: float = 0.045         # m, capsule radius of the limbs
+    camera_height: float = 1.0         # m above the floor
+    camera_distance: float = 4.0       # m from the root
+    background: tuple = (0.92, 0.92, 0.95)  # RGB in [0, 1]
+    body_color: tuple = (0.85, 0.45, 0.2)   # RGB in [0, 1]
+
+
+@dataclass(frozen=True)
+class Scale:
+    name: str                          # "ci" or "small"
+    seed: int = 0                      # master seed of the synthetic world
+    synth: SynthConfig = field(default_factory=SynthConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def describe(self) -> str:
+        return f"scale={self.name} seed={self.seed} " + " ".join(
+            f"{group}={value}" for group, value in asdict(self).items() if group not in ("name", "seed"))
+
+
+SCALES = {
+    "ci": Scale("ci", synth=SynthConfig(content_motions=160, clips_per_style_code=2, transfer_sources=6)),
+    "small": Scale("small"),
+}
+
+
+def get_scale(name: str | None = None, seed: int | None = None) -> Scale:
+    """The named scale; None reads MINIVISTA_SCALE and falls back to 'small'."""
+    name = name or os.environ.get(SCALE_ENV) or DEFAULT_SCALE
+    if name not in SCALES:
+        raise ValueError(f"unknown scale {name!r}; choose one of {sorted(SCALES)} "
+                         f"(argument --scale or environment variable {SCALE_ENV})")
+    scale = SCALES[name]
+    return scale if seed is None else Scale(scale.name, seed, scale.synth, scale.render)
+
+
+ARTIFACTS_ENV = "MINIVISTA_ARTIFACTS"
+
+
+def artifact_dir(scale: Scale) -> "Path":
+    """Where datasets, renders and checkpoints of a scale are built (ignored by git).
+
+    $MINIVISTA_ARTIFACTS, or artifacts/ at the repository root; one folder per scale and seed.
+    """
+    from pathlib import Path
+
+    root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
+    return root / f"{scale.name}-seed{scale.seed}"
