@@ -18,6 +18,7 @@ from minivista.skeleton import FPS
 from .body import ANKLE_HEIGHT, HIP_HALF_WIDTH, FootTrack, heading_vectors
 
 STOP_DUTY = 0.65  # duty used while the clock runs on to double support
+DUTY_RATE = 0.02  # largest change of the duty per frame
 MIN_CLEARANCE = 0.1  # m; a swing lifts the toe above the 5 cm contact height for most of its time
 
 
@@ -74,21 +75,29 @@ def anchors(root_xz: np.ndarray, heading: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def gait_clock(stepping: np.ndarray, cadence: np.ndarray, duty: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Steps taken by each frame, ψ (T,), and the duty actually in force (T,)."""
+    """Steps taken by each frame, ψ (T,), and the duty actually in force (T,).
+
+    The duty moves gradually towards its target (the segment's duty while stepping, STOP_DUTY
+    while stopping), and never rises past a foot that is in the air: a swing in progress always
+    lands where and when it was going to. Clips start from double support, right foot next.
+    """
     frames = len(stepping)
     phase = np.zeros(frames)
-    duty_used = duty.copy()
-    phase[0] = duty[0] - 0.5 if duty[0] > 0.5 else 0.0  # start in double support, right foot next
+    duty_used = np.zeros(frames)
+    duty_used[0] = max(duty[0], STOP_DUTY)
+    phase[0] = duty_used[0] - 0.5
     for t in range(1, frames):
-        cycle_left = (phase[t - 1] / 2) % 1.0
-        cycle_right = (cycle_left + 0.5) % 1.0
-        settled = cycle_left < STOP_DUTY and cycle_right < STOP_DUTY
+        previous = duty_used[t - 1]
+        cycles = ((phase[t - 1] / 2) % 1.0, (phase[t - 1] / 2 + 0.5) % 1.0)
+        target = duty[t] if stepping[t] else STOP_DUTY
+        new = previous + np.clip(target - previous, -DUTY_RATE, DUTY_RATE)
+        if new > previous:
+            new = min([new, *(c for c in cycles if c >= previous)])
+        duty_used[t] = new
+        settled = all(c < new for c in cycles)
         if stepping[t] or not settled:
-            if not stepping[t]:
-                duty_used[t] = STOP_DUTY
             phase[t] = phase[t - 1] + max(cadence[t], 1.6) / FPS
         else:
-            duty_used[t] = STOP_DUTY
             phase[t] = phase[t - 1]
     return phase, duty_used
 
@@ -112,7 +121,10 @@ def plan_steps(root_xz: np.ndarray, heading: np.ndarray, stepping: np.ndarray, c
             start = t
             while t + 1 < frames and in_stance[t + 1]:
                 t += 1
-            middle = (start + t) // 2
+            # The body passes over the foot in the middle of a normal stance; a long closing
+            # stance (the body stopping) keeps the foothold of a normal one.
+            normal_stance = duty_used[start] * 2 / max(cadence[start], 1.6) * FPS
+            middle = min((start + t) // 2, start + int(normal_stance / 2))
             plants.append(Plant(start, t, foot_anchors[side][middle].copy(), float(heading[middle]),
                                 clearance=float(clearance[min(t + 1, frames - 1)])))
             t += 1

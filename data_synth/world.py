@@ -39,6 +39,9 @@ SEQUENCE_SECOND = ("walk", "run", "turn_in_place", "sidestep", "walk_backward", 
                    "squat", "sit_down_stand_up", "bow", "raise_arms", "punch", "idle")
 CONCURRENT_BASES = ("walk", "walk_backward", "sidestep", "walk_circle")
 SET_NUMBERS = {"content": 0, "style": 1, "transfer": 2}
+# Part of a finished build's key: bump it whenever the generator's output changes, so that a world
+# built by older code is rebuilt rather than reused.
+GENERATOR_VERSION = 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -178,7 +181,8 @@ def build_datasets(out: str | Path, scale: Scale | str | None = None, seed: int 
         scale = get_scale(scale.name, seed)
     out = Path(out)
     summary_path = out / "world.json"
-    expected = {"scale": scale.name, "seed": scale.seed, "synth": json.loads(json.dumps(asdict(scale.synth)))}
+    expected = {"scale": scale.name, "seed": scale.seed, "generator_version": GENERATOR_VERSION,
+                "synth": json.loads(json.dumps(asdict(scale.synth)))}
     if summary_path.exists() and not force:
         try:
             summary = json.loads(summary_path.read_text())

@@ -1,7 +1,8 @@
-"""python -m minivista main --scale small --seed 0 --out outputs
+"""python -m minivista main|render --scale ci|small --seed N
 
 `main` builds the synthetic world (or reuses it), renders clips of the paper's five styles, and
-writes an animation and a summary into --out. Later stages add training and sampling commands.
+writes an animation and a summary into --out. `render` renders both views of every style-set clip
+into the scale's artifact folder. Later stages add training and sampling commands.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import SCALES, artifact_dir, get_scale
+from .config import SCALES, get_scale, video_dir, world_dir
 
 
 def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
@@ -26,7 +27,7 @@ def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
     scale = get_scale(scale_name, seed)
     print(scale.describe())
     start = time.perf_counter()
-    world = artifact_dir(scale) / "world"
+    world = world_dir(scale)
     summary = build_datasets(world, scale)
     print(f"world: {world} ({json.dumps(summary['counts'])})")
     out.mkdir(parents=True, exist_ok=True)
@@ -46,6 +47,20 @@ def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
     return result
 
 
+def render_job(scale_name: str | None, seed: int) -> dict:
+    from data_synth import build_datasets
+
+    from .render import render_dataset
+
+    scale = get_scale(scale_name, seed)
+    print(scale.describe())
+    world = world_dir(scale)
+    build_datasets(world, scale)
+    result = render_dataset(world / "style", video_dir(scale), scale.render, progress=True)
+    print(json.dumps(result))
+    return result
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m minivista")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -53,9 +68,14 @@ def main(argv=None) -> None:
     job.add_argument("--scale", choices=sorted(SCALES), default=None, help="default: $MINIVISTA_SCALE or small")
     job.add_argument("--seed", type=int, default=0)
     job.add_argument("--out", type=Path, default=Path("outputs"))
+    render = commands.add_parser("render", help="render both views of every style-set clip (resumable)")
+    render.add_argument("--scale", choices=sorted(SCALES), default=None)
+    render.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.command == "main":
         main_job(args.scale, args.seed, args.out)
+    elif args.command == "render":
+        render_job(args.scale, args.seed)
 
 
 if __name__ == "__main__":

@@ -27,8 +27,8 @@ class RenderConfig:
     resolution: int = 64               # square frames, pixels
     frame_stride: int = 2              # render every n-th motion frame (20 fps / 2 = 10 fps)
     limb_radius: float = 0.045         # m, capsule radius of the limbs
-    camera_height: float = 1.0         # m above the floor
-    camera_distance: float = 4.0       # m from the root
+    camera_height: float = 1.05        # m above the floor
+    camera_distance: float = 4.6       # m from the root
     background: tuple = (0.92, 0.92, 0.95)  # RGB in [0, 1]
     body_color: tuple = (0.85, 0.45, 0.2)   # RGB in [0, 1]
 
@@ -73,3 +73,13 @@ def artifact_dir(scale: Scale) -> "Path":
 
     root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
     return root / f"{scale.name}-seed{scale.seed}"
+
+
+def world_dir(scale: Scale) -> "Path":
+    """The synthetic world's three datasets (content/, style/, transfer/) for a scale."""
+    return artifact_dir(scale) / "world"
+
+
+def video_dir(scale: Scale, dataset: str = "style") -> "Path":
+    """Rendered front/left videos of a dataset, one .npz per clip."""
+    return artifact_dir(scale) / "videos" / dataset

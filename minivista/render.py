@@ -33,7 +33,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 VIEWS = ("front", "left")
 VIEW_DIRECTIONS = {"front": np.array([0.0, 0.0, 1.0]), "left": np.array([1.0, 0.0, 0.0])}
 SPHERES = {15: 2.2, 20: 1.3, 21: 1.3, 10: 1.2, 11: 1.2}  # head, hands, feet: radius in limb radii
-LOOK_AT_HEIGHT = 0.8  # m, the camera aims at this height above the root's floor point
+LOOK_AT_HEIGHT = 0.95  # m, the camera aims at this height above the root's floor point
 
 
 # ---------------------------------------------------------------------------------------------
@@ -113,12 +113,15 @@ class Renderer:
         self.config = config or RenderConfig()
         self.body = CapsuleBody(self.config.limb_radius)
         size = self.config.resolution
-        self.plotter = pv.Plotter(off_screen=True, window_size=(size, size))
+        # One fixed light in the scene (not the 5-light kit that follows the camera): the same
+        # lighting for every view and frame, and a cheaper shader.
+        self.plotter = pv.Plotter(off_screen=True, window_size=(size, size), lighting="none")
+        self.plotter.add_light(pv.Light(position=(2.0, 4.0, 3.0), focal_point=(0, 0, 0), light_type="scene light", intensity=1.0))
         self.plotter.ren_win.SetMultiSamples(0)
         self.plotter.set_background(self.config.background)
         faces = np.concatenate([np.full((len(self.body.faces), 1), 3), self.body.faces], axis=1).ravel()
         self.mesh = pv.PolyData(self.body.rest_vertices(), faces)
-        self.plotter.add_mesh(self.mesh, color=self.config.body_color)
+        self.plotter.add_mesh(self.mesh, color=self.config.body_color, ambient=0.35, diffuse=0.75)
         self.points = self.mesh.points  # a view on VTK's array: written in place each frame
         self.plotter.render()
         self._pixels = vtkUnsignedCharArray()

@@ -100,3 +100,22 @@ def test_normalizer_groups_share_std_and_round_trips(tmp_path):
     (tmp_path / "Std.npy").write_bytes(b"not a numpy file")
     with pytest.raises(ValueError, match="corrupt"):
         Normalizer.load(tmp_path)
+
+
+def test_foot_skating_ratio_on_a_known_clip_and_with_padding():
+    from minivista.metrics import foot_skating_ratio
+    frames = 41
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    joints[:, 10, 1] = 0.01                                   # left toe on the floor throughout
+    joints[:, 11, 1] = 0.3                                    # right foot in the air
+    joints[:20, 10, 0] = np.arange(20) * 0.05                 # slides at 1 m/s for the first 19 steps
+    joints[20:, 10, 0] = joints[19, 10, 0]
+    ratio = foot_skating_ratio(joints)
+    assert abs(ratio - 19 / 40) < 1e-9  # every sliding frame: their 5-frame means are all >= 0.6 m/s
+    jerk = np.zeros((frames, NUM_JOINTS, 3))
+    jerk[:, 10, 1] = 0.01
+    jerk[30:, 10, 0] = 0.1                                   # one 2 m/s frame: its 5-frame mean is 0.4 m/s
+    assert foot_skating_ratio(jerk) == 0.0
+    padded = np.concatenate([joints, np.zeros((20, NUM_JOINTS, 3))])[None]
+    padded[0, frames:, 10, 0] = np.arange(20) * 0.1           # garbage in the padding would skate
+    assert abs(foot_skating_ratio(padded, lengths=np.array([frames]))[0] - ratio) < 1e-9

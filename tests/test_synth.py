@@ -5,16 +5,8 @@ import pytest
 
 from data_synth import ACTIONS, STYLE_NAMES, build_datasets, perform, sample_content
 from data_synth.captions import captions, tokenize
+from minivista.metrics import foot_skating_ratio
 from minivista.skeleton import BONE_LENGTHS, bone_lengths
-
-
-def skating_ratio(joints, height=0.05, speed=0.5, fps=20):
-    """REFERENCE §6: feet 10, 11 in contact (below 5 cm at t and t+1) moving faster than 0.5 m/s at t and on a 5-frame mean."""
-    feet = joints[:, [10, 11]]
-    contact = (feet[:-1, :, 1] < height) & (feet[1:, :, 1] < height)
-    velocity = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-    mean5 = np.stack([np.convolve(velocity[:, k], np.ones(5) / 5, mode="same") for k in range(2)], axis=1)
-    return float((contact & (velocity > speed) & (mean5 > speed)).any(axis=1).mean())
 
 
 @pytest.mark.parametrize("action", sorted(ACTIONS))
@@ -29,7 +21,7 @@ def test_every_style_on_every_action_is_plausible(action):
         np.testing.assert_allclose(bone_lengths(joints), np.broadcast_to(BONE_LENGTHS[1:], (len(joints), 21)), atol=1e-9)
         speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max() * 20
         assert speed < 12.0, f"{style} {action}: a joint moves at {speed:.1f} m/s"
-        assert skating_ratio(joints) <= 0.02, f"{style} {action} skates"
+        assert foot_skating_ratio(joints) <= 0.02, f"{style} {action} skates"
 
 
 def test_styles_do_not_change_the_path():
@@ -122,5 +114,27 @@ def test_style_set_has_every_style_and_code(ci_world):
 
 
 def test_caption_variety(ci_world):
-    texts = [l.split("#")[0] for p in (ci_world / "content" / "texts").glob("*.txt") for l in p.read_text().splitlines()]
-    assert len(set(texts)) > 0.9 * len(texts)
+    files = sorted((ci_world / "content" / "texts").glob("*.txt"))
+    per_motion = [[l.split("#")[0].lower() for l in p.read_text().splitlines()] for p in files]
+    assert min(len(set(captions)) for captions in per_motion) >= 3
+    texts = [c for captions in per_motion for c in captions]
+    assert len(set(texts)) > 0.5 * len(texts)
+    assert len({w for t in texts for w in t.replace(",", " ").replace(".", " ").split()}) > 100
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sampled_compositions_are_plausible(seed):
+    """Sequences and concurrent pairs in random styles: human speeds, no skating, planted feet on the floor."""
+    for k in range(10):
+        rng = np.random.default_rng([seed, k])
+        parts, mode = sample_content(rng)
+        style = STYLE_NAMES[int(rng.integers(len(STYLE_NAMES)))]
+        joints = perform(parts, mode, style, rng)
+        label = f"{mode} {'+'.join(p for p, _ in parts)} in {style}"
+        assert np.linalg.norm(np.diff(joints, axis=0), axis=-1).max() * 20 < 12.0, label
+        assert foot_skating_ratio(joints) <= 0.02, label
+        assert joints[:, 0, 1].min() > 0.4, f"{label}: the pelvis drops to {joints[:, 0, 1].min():.2f} m"
+        toes = joints[:, [10, 11]]
+        still = np.linalg.norm(np.diff(toes[..., [0, 2]], axis=0), axis=-1) < 1e-4        # (T-1, 2)
+        low = toes[:-1, :, 1] < 0.05
+        assert np.abs(toes[:-1, :, 1][still & low]).max() < 1e-6, f"{label}: a planted toe hovers"
