@@ -391,18 +391,24 @@ def overlay(base: Segment, arms: Segment) -> Segment:
     return combined
 
 
+# The per-frame fields of a Segment. Segments start and end at rest in pelvis drop and shift, so
+# only the SMOOTHED fields need blending where two segments meet.
+CHANNELS = ("velocity", "turn_rate", "stepping", "cadence", "duty", "clearance", "pelvis_drop",
+            "pelvis_shift", "pelvis_tilt", "euler", "swing", "bob")
+SMOOTHED = ("velocity", "turn_rate", "swing", "bob", "cadence", "pelvis_tilt", "euler")
+
+
 def _concatenate(segments: list[Segment]) -> Segment:
-    fields = ("velocity", "turn_rate", "stepping", "cadence", "duty", "clearance", "pelvis_drop",
-              "pelvis_shift", "pelvis_tilt", "euler", "swing", "bob")
-    joined = {name: np.concatenate([getattr(s, name) for s in segments]) for name in fields}
-    # Speed and turning change smoothly across a boundary (no infinite accelerations).
-    kernel = np.exp(-0.5 * (np.arange(-12, 13) / 4.0) ** 2)
-    kernel /= kernel.sum()
-    for name in ("velocity", "turn_rate", "swing", "bob", "cadence", "pelvis_tilt", "euler"):
-        values = joined[name].reshape(len(joined[name]), -1)
-        padded = np.pad(values, ((12, 12), (0, 0)), mode="edge")
-        joined[name] = np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in range(values.shape[1])],
-                                axis=1).reshape(joined[name].shape) if len(segments) > 1 else joined[name]
+    joined = {name: np.concatenate([getattr(s, name) for s in segments]) for name in CHANNELS}
+    if len(segments) > 1:
+        # Speed, turning and posture change smoothly across a boundary (no infinite accelerations).
+        kernel = np.exp(-0.5 * (np.arange(-12, 13) / 4.0) ** 2)
+        kernel /= kernel.sum()
+        for name in SMOOTHED:
+            values = joined[name].reshape(len(joined[name]), -1)
+            padded = np.pad(values, ((12, 12), (0, 0)), mode="edge")
+            smoothed = [np.convolve(padded[:, c], kernel, mode="valid") for c in range(values.shape[1])]
+            joined[name] = np.stack(smoothed, axis=1).reshape(joined[name].shape)
     arms_used = frozenset().union(*(s.arms_used for s in segments))
     return Segment(action="+".join(s.action for s in segments), params={}, arms_used=arms_used,
                    custom_feet=segments[0].custom_feet if len(segments) == 1 else None, **joined)
@@ -412,9 +418,7 @@ def _extend(segment: Segment, extra: int) -> Segment:
     """Hold the last frame of every channel for `extra` more frames."""
     def hold(array):
         return np.concatenate([array, np.repeat(array[-1:], extra, axis=0)])
-    return replace(segment, **{name: hold(getattr(segment, name)) for name in (
-        "velocity", "turn_rate", "stepping", "cadence", "duty", "clearance", "pelvis_drop",
-        "pelvis_shift", "pelvis_tilt", "euler", "swing", "bob")})
+    return replace(segment, **{name: hold(getattr(segment, name)) for name in CHANNELS})
 
 
 def compose(segments: list[Segment]) -> Performance:

@@ -92,7 +92,7 @@ def verb_phrases(action: str, params: dict, rng: np.random.Generator) -> list[tu
     if action == "wave":
         hand = _hand(params["hand"], rng)
         return [(f"waves {hand}", f"waving {hand}"), (f"waves hello {hand}", f"waving hello {hand}"),
-                (f"raises a hand and waves", "raising a hand and waving"), (f"greets someone {hand}", f"greeting someone {hand}")]
+                ("raises a hand and waves", "raising a hand and waving"), (f"greets someone {hand}", f"greeting someone {hand}")]
     if action == "clap":
         return [("claps with both hands", "clapping with both hands"), ("claps", "clapping"),
                 ("applauds", "applauding"), ("claps their hands together", "clapping their hands together")]

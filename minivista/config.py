@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 SCALE_ENV = "MINIVISTA_SCALE"
 DEFAULT_SCALE = "small"
@@ -64,22 +65,20 @@ def get_scale(name: str | None = None, seed: int | None = None) -> Scale:
 ARTIFACTS_ENV = "MINIVISTA_ARTIFACTS"
 
 
-def artifact_dir(scale: Scale) -> "Path":
+def artifact_dir(scale: Scale) -> Path:
     """Where datasets, renders and checkpoints of a scale are built (ignored by git).
 
     $MINIVISTA_ARTIFACTS, or artifacts/ at the repository root; one folder per scale and seed.
     """
-    from pathlib import Path
-
     root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
     return root / f"{scale.name}-seed{scale.seed}"
 
 
-def world_dir(scale: Scale) -> "Path":
+def world_dir(scale: Scale) -> Path:
     """The synthetic world's three datasets (content/, style/, transfer/) for a scale."""
     return artifact_dir(scale) / "world"
 
 
-def video_dir(scale: Scale, dataset: str = "style") -> "Path":
+def video_dir(scale: Scale, dataset: str = "style") -> Path:
     """Rendered front/left videos of a dataset, one .npz per clip."""
     return artifact_dir(scale) / "videos" / dataset
