@@ -12,7 +12,10 @@ import numpy as np
 
 SUBJECTS = ("a person", "someone", "a man", "a woman", "the person", "a figure", "the subject", "a human")
 SEQUENCE_JOINS = ("{a}, then {b}", "{a} and then {b}", "first {a}, then {b}", "{a}, and after that {b}")
-CONCURRENT_JOINS = ("{a} while {b_gerund}", "{a}, {b_gerund} at the same time", "{a} and {b} at the same time")
+# {a} is the locomotion, {b} the arm action; the last form is the paper's conflict prompt's order:
+# "a person claps with both hands while walking forward".
+CONCURRENT_JOINS = ("{a} while {b_gerund}", "{a}, {b_gerund} at the same time", "{a} and {b} at the same time",
+                    "{b} while {a_gerund}")
 
 def _speed_adverb(speed: float, slow: float, fast: float, rng) -> str:
     if speed < slow:
@@ -125,7 +128,8 @@ def captions(parts: list[tuple[str, dict]], mode: str, rng: np.random.Generator,
         elif mode == "sequence":
             body = str(rng.choice(SEQUENCE_JOINS)).format(a=chosen[0][0], b=chosen[1][0])
         elif mode == "concurrent":
-            body = str(rng.choice(CONCURRENT_JOINS)).format(a=chosen[0][0], b=chosen[1][0], b_gerund=chosen[1][1])
+            body = str(rng.choice(CONCURRENT_JOINS)).format(a=chosen[0][0], a_gerund=chosen[0][1],
+                                                              b=chosen[1][0], b_gerund=chosen[1][1])
         else:
             raise ValueError(f"unknown composition mode {mode!r}")
         caption = f"{subject} {body}".replace("  ", " ").strip().rstrip(",") + "."

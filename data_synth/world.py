@@ -41,7 +41,7 @@ CONCURRENT_BASES = ("walk", "walk_backward", "sidestep", "walk_circle")
 SET_NUMBERS = {"content": 0, "style": 1, "transfer": 2}
 # Part of a finished build's key: bump it whenever the generator's output changes, so that a world
 # built by older code is rebuilt rather than reused.
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 
 
 # ---------------------------------------------------------------------------------------------

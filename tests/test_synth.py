@@ -51,8 +51,9 @@ def test_compositions_and_the_conflict_case():
     clap["frames"] = walk["frames"]
     joints = perform([("walk", walk), ("clap", clap)], "concurrent", "Aeroplane", rng)
     assert joints[-1, 0, 2] - joints[0, 0, 2] > 1.0  # still walks forward
-    text = captions([("walk", walk), ("clap", clap)], "concurrent", rng)
-    assert len(text) == 3 and all("clap" in c or "applaud" in c for c in text)
+    text = captions([("walk", walk), ("clap", clap)], "concurrent", rng, count=12)
+    assert len(text) == 12 and all("clap" in c or "applaud" in c for c in text)
+    assert any(" while walking forward" in c for c in text), "the paper's word order is missing"
     for seed in range(20):
         parts, mode = sample_content(np.random.default_rng(seed))
         assert 40 <= sum(p["frames"] for _, p in parts[: 1 if mode == "concurrent" else 2]) <= 196
