@@ -1,8 +1,9 @@
-"""python -m minivista main|render --scale ci|small --seed N
+"""python -m minivista main|render|features|train-dualae --scale ci|small --seed N [--device cpu|cuda]
 
 `main` builds the synthetic world (or reuses it), renders clips of the paper's five styles, and
-writes an animation and a summary into --out. `render` renders both views of every style-set clip
-into the scale's artifact folder. Later stages add training and sampling commands.
+writes an animation and a summary into --out. `render` renders both views of every style-set clip.
+`features` makes the frozen ViViT backbone (self-supervised, or random if that probes better) and
+caches its features. `train-dualae` trains Stage 1 and prints its DUALAE_SUMMARY line.
 """
 
 from __future__ import annotations
@@ -61,6 +62,34 @@ def render_job(scale_name: str | None, seed: int) -> dict:
     return result
 
 
+def features_job(scale_name: str | None, seed: int, device: str) -> dict:
+    from .video_features import backbone_key, compute_features, feature_path, frozen_backbone
+
+    render_job(scale_name, seed)
+    scale = get_scale(scale_name, seed)
+    backbone, report = frozen_backbone(scale, device, progress=True)
+    key = backbone_key(backbone, scale)
+    if not feature_path(scale, key).exists():
+        compute_features(backbone, scale, key, "style", device, progress=True)
+    summary = {k: report[k] for k in ("choice", "margin", "probes", "keys", "ssl_seconds")}
+    print(json.dumps(summary, indent=2))
+    print(f"features: {feature_path(scale, key)}")
+    return summary
+
+
+def train_dualae_job(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+    from .stage1 import evaluate, summary_line, train_dualae
+
+    features_job(scale_name, seed, device)
+    scale = get_scale(scale_name, seed)
+    trainer, data = train_dualae(scale, out=out, device=device, progress=True)
+    metrics = evaluate(trainer.inference_model, data, "test", device)
+    print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
+                      "skipped_steps": trainer.skipped}, indent=2))
+    print(summary_line(metrics))
+    return metrics
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m minivista")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -71,11 +100,22 @@ def main(argv=None) -> None:
     render = commands.add_parser("render", help="render both views of every style-set clip (resumable)")
     render.add_argument("--scale", choices=sorted(SCALES), default=None)
     render.add_argument("--seed", type=int, default=0)
+    for name, text in (("features", "make the frozen ViViT and cache its features of the style set"),
+                       ("train-dualae", "train the Dual-channel Autoencoder (Stage 1) and evaluate it")):
+        command = commands.add_parser(name, help=text)
+        command.add_argument("--scale", choices=sorted(SCALES), default=None)
+        command.add_argument("--seed", type=int, default=0)
+        command.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+        command.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
     args = parser.parse_args(argv)
     if args.command == "main":
         main_job(args.scale, args.seed, args.out)
     elif args.command == "render":
         render_job(args.scale, args.seed)
+    elif args.command == "features":
+        features_job(args.scale, args.seed, args.device)
+    elif args.command == "train-dualae":
+        train_dualae_job(args.scale, args.seed, args.device, args.out)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ reproduction uses. Configs are typed dataclasses, printed wherever results are s
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 SCALE_ENV = "MINIVISTA_SCALE"
@@ -35,11 +35,21 @@ class RenderConfig:
 
 
 @dataclass(frozen=True)
+class VideoConfig:
+    backbone: str = "tiny"             # ViViT preset (minivista.vivit.PRESETS)
+    ssl_steps: int = 900               # masked-tubelet pretraining steps of the frozen backbone
+    ssl_batch: int = 32                # clip windows per pretraining step
+    ssl_lr: float = 1e-3               # peak learning rate (one-cycle)
+    feature_batch: int = 64            # windows per forward pass when caching features
+
+
+@dataclass(frozen=True)
 class Scale:
     name: str                          # "ci" or "small"
     seed: int = 0                      # master seed of the synthetic world
     synth: SynthConfig = field(default_factory=SynthConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
 
     def describe(self) -> str:
         return f"scale={self.name} seed={self.seed} " + " ".join(
@@ -47,7 +57,8 @@ class Scale:
 
 
 SCALES = {
-    "ci": Scale("ci", synth=SynthConfig(content_motions=160, clips_per_style_code=2, transfer_sources=6)),
+    "ci": Scale("ci", synth=SynthConfig(content_motions=160, clips_per_style_code=2, transfer_sources=6),
+                video=VideoConfig(ssl_steps=15, ssl_batch=8)),
     "small": Scale("small"),
 }
 
@@ -59,7 +70,7 @@ def get_scale(name: str | None = None, seed: int | None = None) -> Scale:
         raise ValueError(f"unknown scale {name!r}; choose one of {sorted(SCALES)} "
                          f"(argument --scale or environment variable {SCALE_ENV})")
     scale = SCALES[name]
-    return scale if seed is None else Scale(scale.name, seed, scale.synth, scale.render)
+    return scale if seed is None else replace(scale, seed=seed)
 
 
 ARTIFACTS_ENV = "MINIVISTA_ARTIFACTS"

@@ -49,3 +49,11 @@ def atomic_save_npz(path: str | Path, **arrays: np.ndarray) -> Path:
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+def atomic_torch_save(path: str | Path, value) -> Path:
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(value, buffer)
+    return atomic_write_bytes(path, buffer.getvalue())

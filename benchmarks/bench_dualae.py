@@ -1,0 +1,57 @@
+"""Stage 1 at a scale: the frozen backbone's feature throughput, DualAE training time, and the budgets.
+
+    python benchmarks/bench_dualae.py --scale small [--device cpu]
+
+Budgets (issue 3, held-out clips): motion-branch MPJPE <= 3 cm, video-branch MPJPE <= 6 cm, style
+token probe >= 95%, training <= 10 minutes. Last line: DUALAE_SUMMARY ... (as notebook 04 prints).
+"""
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from minivista.config import get_scale, video_dir
+from minivista.render import load_video
+from minivista.stage1 import evaluate, run_dir, summary_line, train_dualae
+from minivista.video_features import clip_features, frozen_backbone
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scale", default="small")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    scale = get_scale(args.scale, args.seed)
+    print(scale.describe())
+    backbone, report = frozen_backbone(scale, args.device, progress=True)
+    print(f"backbone: {report['choice']} (probes {report['probes']})")
+
+    clips = sorted(video_dir(scale).glob("*.npz"))[:40]
+    videos = [load_video(video_dir(scale), p.stem) for p in clips]
+    start = time.perf_counter()
+    for video in videos:
+        clip_features(backbone, video, scale.video.feature_batch, args.device)
+    print(f"feature extraction: {len(videos) / (time.perf_counter() - start):.1f} clips/s (both views, {torch.get_num_threads()} threads)")
+
+    checkpoint = run_dir(scale) / "checkpoint.pt"
+    if checkpoint.exists():
+        print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")
+    trainer, data = train_dualae(scale, device=args.device, progress=True)
+    print(f"DualAE training: {trainer.step} steps in {trainer.seconds / 60:.1f} min (budget 10 min), "
+          f"{trainer.skipped} skipped non-finite steps")
+    metrics = evaluate(trainer.inference_model, data, "test", args.device)
+    checks = {"mpjpe_motion_cm <= 3": metrics["mpjpe_motion_cm"] <= 3, "mpjpe_video_cm <= 6": metrics["mpjpe_video_cm"] <= 6,
+              "style_probe_top1 >= 0.95": metrics["style_probe_top1"] >= 0.95, "training <= 10 min": trainer.seconds <= 600}
+    for name, ok in checks.items():
+        print(f"  {name:26s} {'met' if ok else 'MISSED'}")
+    print(f"root-relative MPJPE: motion {metrics['mpjpe_motion_local_cm']:.2f} cm, video {metrics['mpjpe_video_local_cm']:.2f} cm "
+          f"on {metrics['clips']} held-out clips")
+    print(summary_line(metrics))
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()

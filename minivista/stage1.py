@@ -1,0 +1,203 @@
+"""Stage 1 end to end: data, the DualAE's training step and curriculum, and its held-out evaluation.
+
+Training batches mix two sources every step: motion-only crops of the content and style sets
+(the motion branch must serve Stage 2's content set) and paired crops of the style set with their
+cached video features. Crops start on a latent step (a multiple of 4 motion frames), so a crop of
+`crop_frames` motion frames pairs with exactly crop_frames / 4 video steps.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Scale, artifact_dir, world_dir
+from .dualae import DOWNSAMPLE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
+from .motion import Normalizer, features_to_joints
+from .probes import linear_probe
+from .training import TrainConfig, Trainer, load_checkpoint
+from .video_features import backbone_key, feature_path, frozen_backbone, load_features
+
+
+@dataclass(frozen=True)
+class Stage1Config:
+    dualae: DualAEConfig = field(default_factory=DualAEConfig)
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=3000, lr=1e-3, ema_decay=0.99))
+    motion_batch: int = 32             # motion-only crops per step
+    video_batch: int = 32              # paired (motion, video) crops per step
+    crop_frames: int = 40              # motion frames per crop (HumanML3D's shortest clip)
+
+
+STAGE1_PRESETS = {
+    "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60), motion_batch=8, video_batch=8),
+    "small": Stage1Config(),
+}
+
+
+@dataclass
+class Clip:
+    id: str
+    motion: np.ndarray                 # (T, 67) normalised features
+    video: np.ndarray | None = None    # (2, ceil(T/4), D) cached ViViT steps
+    style: int = -1                    # index into Stage1Data.styles
+
+
+@dataclass
+class Stage1Data:
+    normalizer: Normalizer
+    styles: list[str]
+    content: dict[str, list[Clip]]     # split -> motion-only clips
+    style: dict[str, list[Clip]]       # split -> paired clips
+
+
+def load_data(scale: Scale, features: dict) -> Stage1Data:
+    world = world_dir(scale)
+    normalizer = Normalizer.load(world / "content")  # one feature space for every set
+    styles = json.loads((world / "world.json").read_text())["styles"]
+
+    def read(dataset, with_video):
+        splits = {"train": [], "val": [], "test": []}
+        for line in (world / dataset / "meta.jsonl").read_text().splitlines():
+            meta = json.loads(line)
+            motion = normalizer.normalize(np.load(world / dataset / "new_joint_vecs" / f"{meta['id']}.npy")).astype(np.float32)
+            clip = Clip(meta["id"], motion, features[meta["id"]] if with_video else None, styles.index(meta["style"]))
+            splits[meta["split"]].append(clip)
+        return splits
+
+    return Stage1Data(normalizer, styles, read("content", False), read("style", True))
+
+
+def crop_batch(clips: list[Clip], size: int, frames: int, rng: np.random.Generator, with_video: bool):
+    """Random aligned crops: motion (B, frames, 67), video (B, 2, frames/4, D), styles (B,)."""
+    picks = [clips[int(i)] for i in rng.integers(len(clips), size=size)]
+    steps = frames // DOWNSAMPLE
+    motions, videos = [], []
+    for clip in picks:
+        available = len(clip.motion) // DOWNSAMPLE - steps
+        start = int(rng.integers(0, available + 1)) if available > 0 else 0
+        motion = clip.motion[start * DOWNSAMPLE:(start + steps) * DOWNSAMPLE]
+        if len(motion) < frames:  # only clips shorter than the crop: hold the last frame
+            motion = np.concatenate([motion, np.repeat(motion[-1:], frames - len(motion), axis=0)])
+        motions.append(motion)
+        if with_video:
+            video = clip.video[:, start:start + steps]
+            if video.shape[1] < steps:
+                video = np.concatenate([video, np.repeat(video[:, -1:], steps - video.shape[1], axis=1)], axis=1)
+            videos.append(video)
+    motion = torch.from_numpy(np.stack(motions))
+    if not with_video:
+        return motion
+    return motion, torch.from_numpy(np.stack(videos)), torch.tensor([c.style for c in picks])
+
+
+def run_dir(scale: Scale, name: str = "dualae") -> Path:
+    return artifact_dir(scale) / "runs" / name
+
+
+def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Path | None = None, device: str = "cpu",
+                 progress: bool = False, features: dict | None = None, data: Stage1Data | None = None):
+    """Train (or resume, or load a finished) DualAE. Returns (trainer, data)."""
+    config = config or STAGE1_PRESETS[scale.name]
+    config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
+    backbone, report = frozen_backbone(scale, device)
+    key = backbone_key(backbone, scale)
+    if data is None:
+        features = features if features is not None else load_features(feature_path(scale, key), key)
+        data = load_data(scale, features)
+    dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=backbone.config.width)
+    model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std)
+    discriminator = Discriminator(dualae_config)
+    d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
+    out = Path(out) if out else run_dir(scale)
+    trainer = Trainer(model, config.train, out / "checkpoint.pt",
+                      run_config={"stage1": json.loads(json.dumps(asdict(replace(config, train=None)))),
+                                  "backbone_key": key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},
+                      extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
+    rng = np.random.default_rng([scale.seed, trainer.step])
+    motion_only = data.content["train"] + data.style["train"]
+    device_ = trainer.device
+
+    def step(index: int, progress_fraction: float) -> dict:
+        motion = crop_batch(motion_only, config.motion_batch, config.crop_frames, rng, False).to(device_)
+        video_motion, video, styles = (t.to(device_) for t in crop_batch(data.style["train"], config.video_batch,
+                                                                           config.crop_frames, rng, True))
+        return dualae_losses(model, discriminator, motion, video_motion, video, styles, progress_fraction,
+                             decode_video=bool(rng.integers(2)))
+
+    def train_critic(losses: dict) -> None:
+        if losses["adversarial"].requires_grad:  # the critic trains only once its phase has begun
+            d_optimizer.zero_grad(set_to_none=True)
+            discriminator_loss(discriminator, losses["target"], losses["decoded"]).backward()
+            d_optimizer.step()
+
+    trainer.fit(step, progress=progress, description="DualAE", after_step=train_critic)
+    return trainer, data
+
+
+def load_dualae(path: str | Path) -> DualAE:
+    """A trained DualAE (EMA weights) from its checkpoint."""
+    state = load_checkpoint(path)
+    model = DualAE(DualAEConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["run_config"]["dualae"].items()}))
+    model.load_state_dict(state["ema"] if state["ema"] is not None else state["model"])
+    return model.eval()
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation on held-out clips
+# ---------------------------------------------------------------------------------------------
+
+@torch.no_grad()
+def evaluate(model: DualAE, data: Stage1Data, split: str = "test", device: str = "cpu") -> dict:
+    """Reconstruction MPJPE from each branch (cm, joints recovered from the features), style probes."""
+    model = model.to(device).eval()
+    errors = {"motion": [], "video": [], "motion_local": [], "video_local": []}
+    for clip in data.style[split]:
+        frames = len(clip.motion) // DOWNSAMPLE * DOWNSAMPLE
+        motion = torch.from_numpy(clip.motion[:frames])[None].to(device)
+        video = torch.from_numpy(clip.video[:, : frames // DOWNSAMPLE])[None].to(device)
+        truth = features_to_joints(data.normalizer.denormalize(clip.motion[:frames]).astype(np.float64))
+        for branch, latent in (("motion", model.encode_motion(motion)), ("video", model.encode_video(video))):
+            decoded = data.normalizer.denormalize(model.decode(latent)[0].cpu().numpy()).astype(np.float64)
+            joints = features_to_joints(decoded)
+            errors[branch].append(np.linalg.norm(joints - truth, axis=-1).mean())
+            local = (joints - joints[:, :1]) - (truth - truth[:, :1])
+            errors[f"{branch}_local"].append(np.linalg.norm(local, axis=-1).mean())
+    probes = style_probes(model, data, split, device)
+    return {"mpjpe_motion_cm": 100 * float(np.mean(errors["motion"])), "mpjpe_video_cm": 100 * float(np.mean(errors["video"])),
+            "mpjpe_motion_local_cm": 100 * float(np.mean(errors["motion_local"])),
+            "mpjpe_video_local_cm": 100 * float(np.mean(errors["video_local"])), "clips": len(data.style[split]), **probes}
+
+
+@torch.no_grad()
+def video_latents(model: DualAE, clips: list[Clip], device: str = "cpu") -> list[torch.Tensor]:
+    return [model.encode_video(torch.from_numpy(c.video)[None].to(device))[0].cpu() for c in clips]
+
+
+@torch.no_grad()
+def style_probes(model: DualAE, data: Stage1Data, split: str = "test", device: str = "cpu") -> dict:
+    """Linear probes of style on the style token, on mean+std pooling and on mean pooling of z_v."""
+    train_latents = video_latents(model, data.style["train"], device)
+    test_latents = video_latents(model, data.style[split], device)
+    train_y = [c.style for c in data.style["train"]]
+    test_y = [c.style for c in data.style[split]]
+    model = model.to(device)
+
+    def probe(describe):
+        train_x = np.stack([describe(z).numpy() for z in train_latents])
+        test_x = np.stack([describe(z).numpy() for z in test_latents])
+        return linear_probe(train_x, train_y, test_x, test_y)["top1"]
+
+    return {
+        "style_probe_top1": probe(lambda z: model.style_token(z[None].to(device))[0].cpu()),
+        "probe_meanstd_top1": probe(lambda z: torch.cat([z.mean(-1), z.std(-1, unbiased=False)])),
+        "probe_mean_top1": probe(lambda z: z.mean(-1)),
+    }
+
+
+def summary_line(metrics: dict) -> str:
+    keys = ("mpjpe_motion_cm", "mpjpe_video_cm", "style_probe_top1", "probe_meanstd_top1", "probe_mean_top1")
+    return "DUALAE_SUMMARY " + " ".join(f"{k}={metrics[k]:.4f}" for k in keys)

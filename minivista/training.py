@@ -1,0 +1,178 @@
+"""A small training loop that every stage reuses.
+
+    trainer = Trainer(model, TrainConfig(...), checkpoint="run/ckpt.pt", run_config={...})
+    history = trainer.fit(step_fn)       # step_fn(step, progress) -> {"total": loss, "name": loss, ...}
+
+It does what every stage needs and nothing more: AdamW, gradient-norm clipping, an optional EMA of
+the weights, a tqdm progress bar, a loss history that notebooks plot, seeds, device placement, and
+atomic checkpoints (temporary file, then rename) holding the run's config, from which `fit`
+resumes. Extra modules and optimisers (a GAN's discriminator) are checkpointed alongside.
+Non-finite losses skip the step and are counted, never silently trained on.
+"""
+
+from __future__ import annotations
+
+import copy
+import pickle
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch import nn
+
+from .io import atomic_torch_save
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 3000                  # optimiser steps in all
+    lr: float = 2e-4                   # AdamW learning rate, cosine-decayed to 10%
+    weight_decay: float = 1e-5         # AdamW weight decay (REFERENCE §5)
+    betas: tuple = (0.9, 0.99)         # AdamW betas (REFERENCE §5)
+    grad_clip: float = 1.0             # gradient-norm clip
+    ema_decay: float | None = 0.99     # EMA of the weights; None for none
+    checkpoint_every: int = 500        # steps between checkpoints (and one at the end)
+    seed: int = 0                      # torch's seed for the run
+    device: str = "cpu"                # "cpu" or "cuda"
+
+
+def resolve_device(device: str) -> torch.device:
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise RuntimeError(f"device {device!r} was asked for but CUDA is not available; use --device cpu")
+    return torch.device(device)
+
+
+class EMA:
+    """θ_ema <- d θ_ema + (1 - d) θ after every step; buffers are copied."""
+
+    def __init__(self, model: nn.Module, decay: float):
+        self.decay = decay
+        self.model = copy.deepcopy(model).eval().requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        for averaged, current in zip(self.model.parameters(), model.parameters()):
+            averaged.lerp_(current, 1 - self.decay)
+        for averaged, current in zip(self.model.buffers(), model.buffers()):
+            averaged.copy_(current)
+
+
+class Trainer:
+    def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
+                 run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
+                 parameters=None):
+        self.config = config
+        self.device = resolve_device(config.device)
+        torch.manual_seed(config.seed)
+        self.model = model.to(self.device)
+        self.extra_modules = {name: module.to(self.device) for name, module in (extra_modules or {}).items()}
+        self.extra_optimizers = extra_optimizers or {}
+        trainable = [p for p in (parameters if parameters is not None else model.parameters()) if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(trainable, lr=config.lr, betas=config.betas, weight_decay=config.weight_decay)
+        self.schedule = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, lambda step: 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(step / max(config.steps, 1), 1.0))))
+        self.ema = EMA(self.model, config.ema_decay) if config.ema_decay else None
+        self.checkpoint = Path(checkpoint) if checkpoint else None
+        self.run_config = {"train": asdict(config), **(run_config or {})}
+        self.step = 0
+        self.history: list[dict] = []
+        self.skipped = 0
+        self.seconds = 0.0
+        if self.checkpoint and self.checkpoint.exists():
+            self._resume()
+
+    # -----------------------------------------------------------------------------------------
+
+    def state(self) -> dict:
+        return {
+            "run_config": self.run_config, "step": self.step, "history": self.history, "skipped": self.skipped,
+            "seconds": self.seconds, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "schedule": self.schedule.state_dict(), "ema": self.ema.model.state_dict() if self.ema else None,
+            "extra_modules": {n: m.state_dict() for n, m in self.extra_modules.items()},
+            "extra_optimizers": {n: o.state_dict() for n, o in self.extra_optimizers.items()},
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def save(self) -> None:
+        if self.checkpoint:
+            atomic_torch_save(self.checkpoint, self.state())
+
+    def _resume(self) -> None:
+        state = load_checkpoint(self.checkpoint)
+        stored = {k: v for k, v in state["run_config"].items() if k != "train"}
+        asked = {k: v for k, v in self.run_config.items() if k != "train"}
+        if stored != asked:
+            raise ValueError(f"{self.checkpoint} was made by another run (its config differs: {stored} vs {asked}); "
+                             "use another --out folder or delete the checkpoint")
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.schedule.load_state_dict(state["schedule"])
+        if self.ema and state["ema"] is not None:
+            self.ema.model.load_state_dict(state["ema"])
+        for name, module in self.extra_modules.items():
+            module.load_state_dict(state["extra_modules"][name])
+        for name, optimizer in self.extra_optimizers.items():
+            optimizer.load_state_dict(state["extra_optimizers"][name])
+        torch.set_rng_state(state["torch_rng"])
+        self.step, self.history, self.skipped, self.seconds = state["step"], state["history"], state["skipped"], state["seconds"]
+
+    # -----------------------------------------------------------------------------------------
+
+    def fit(self, step_fn: Callable[[int, float], dict], progress: bool = False, description: str = "training",
+            after_step: Callable[[dict], None] | None = None) -> list[dict]:
+        """Run until config.steps; step_fn(step, fraction_done) returns a dict of losses with "total".
+
+        after_step(losses), when given, runs after the optimiser step: the place to update a second
+        network (a GAN's critic) whose weights the generator's graph still needed.
+        """
+        iterator = range(self.step, self.config.steps)
+        if progress:
+            from tqdm.auto import tqdm
+            iterator = tqdm(iterator, desc=description, initial=self.step, total=self.config.steps)
+        start = time.perf_counter()
+        self.model.train()
+        for step in iterator:
+            losses = step_fn(step, step / max(self.config.steps, 1))
+            total = losses["total"]
+            if not torch.isfinite(total):
+                self.skipped += 1
+            else:
+                self.optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], self.config.grad_clip)
+                self.optimizer.step()
+                if self.ema:
+                    self.ema.update(self.model)
+                if after_step:
+                    after_step(losses)
+                self.schedule.step()
+            self.step = step + 1
+            self.history.append({name: float(value.detach()) for name, value in losses.items()
+                                 if torch.is_tensor(value) and value.dim() == 0})
+            if progress and self.step % 10 == 0:
+                iterator.set_postfix(loss=f"{self.history[-1]['total']:.4f}")
+            if self.checkpoint and (self.step % self.config.checkpoint_every == 0 or self.step == self.config.steps):
+                self.seconds += time.perf_counter() - start
+                start = time.perf_counter()
+                self.save()
+        self.seconds += time.perf_counter() - start
+        self.model.eval()
+        return self.history
+
+    @property
+    def inference_model(self) -> nn.Module:
+        """The EMA weights when there are any, else the trained ones."""
+        return self.ema.model if self.ema else self.model
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"checkpoint {path} not found: train first (python -m minivista train-dualae)") from None
+    except (RuntimeError, EOFError, ValueError, OSError, pickle.UnpicklingError) as error:
+        raise ValueError(f"checkpoint {path} is corrupt or incomplete ({error}); delete it and train again") from None

@@ -1,0 +1,173 @@
+"""Frozen video features: the backbone, the key that names it, and the on-disk feature cache.
+
+The video branch of the DualAE never sees pixels during training. Every clip's two views are run
+once through the frozen ViViT in windows of its frame count; CLS is dropped and space is
+mean-pooled per tubelet step (the video encoder's first operation), giving (2 views, S steps, D)
+per clip with S = ceil(video frames / t). With a frame stride of 2 and t = 2, one step covers 4
+motion frames: exactly one step of the motion latent (4x downsampling).
+
+Features are cached under a key of the backbone's config and weights and of the render config, so
+a cache made by another backbone, or from other renders, is refused rather than silently reused.
+The default backbone is whichever of a random and a self-supervised ViViT probes better on style
+and action; the choice and the probe numbers are written to backbone.json.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import pickle
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Scale, artifact_dir, video_dir, world_dir
+from .io import atomic_save_npz, atomic_torch_save, atomic_write_json
+from .probes import linear_probe
+from .render import load_video
+from .vivit import PRESETS, ViViT, clip_windows, preprocess
+from .vivit_pretrain import pretrain
+
+
+def backbone_key(backbone: ViViT, scale: Scale) -> str:
+    """16 hex digits naming the backbone's config and weights and the renders it reads."""
+    digest = hashlib.sha256(json.dumps([asdict(backbone.config), asdict(scale.render)], sort_keys=True).encode())
+    for name, tensor in sorted(backbone.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
+@torch.no_grad()
+def clip_features(backbone: ViViT, video: np.ndarray, batch: int = 64, device: str = "cpu") -> np.ndarray:
+    """(V, F, H, W, 3) uint8 views -> (V, ceil(F / t), D) float32 pooled tubelet steps."""
+    config = backbone.config
+    views, frames = video.shape[:2]
+    windows = torch.cat([clip_windows(torch.from_numpy(video[v]), config.num_frames) for v in range(views)])
+    pooled = torch.cat([backbone.pooled_steps(preprocess(windows[k:k + batch]).to(device)).cpu()
+                        for k in range(0, len(windows), batch)])                      # (V * n, steps, D)
+    per_view = pooled.reshape(views, -1, config.width)                                 # (V, n * steps, D)
+    return per_view[:, : math.ceil(frames / config.tubelet[0])].numpy()
+
+
+def feature_path(scale: Scale, key: str, dataset: str = "style") -> Path:
+    return artifact_dir(scale) / "features" / key / f"{dataset}.npz"
+
+
+def compute_features(backbone: ViViT, scale: Scale, key: str, dataset: str = "style", device: str = "cpu",
+                     progress: bool = False) -> dict:
+    """Features of every rendered clip of a dataset, written to one .npz (atomically) and returned."""
+    world = world_dir(scale) / dataset
+    ids = [json.loads(line)["id"] for line in (world / "meta.jsonl").read_text().splitlines() if line]
+    iterator = ids
+    if progress:
+        from tqdm.auto import tqdm
+        iterator = tqdm(ids, desc=f"ViViT features ({dataset})", unit="clip")
+    backbone = backbone.to(device).eval()
+    features = {clip_id: clip_features(backbone, load_video(video_dir(scale, dataset), clip_id),
+                                       scale.video.feature_batch, device) for clip_id in iterator}
+    atomic_save_npz(feature_path(scale, key, dataset), __key__=np.array(key), **features)
+    return features
+
+
+def load_features(path: Path, key: str) -> dict:
+    """The cached features at `path`; a cache from another backbone or renders is an error."""
+    try:
+        with np.load(path) as archive:
+            stored = str(archive["__key__"])
+            if stored != key:
+                raise ValueError(f"{path} holds features of backbone {stored}, not {key}: "
+                                 "recompute them (python -m minivista features) or load the matching backbone")
+            return {name: archive[name] for name in archive.files if name != "__key__"}
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no feature cache at {path}: run python -m minivista features") from None
+    except (OSError, KeyError, EOFError) as error:
+        raise ValueError(f"{path} is corrupt ({error}); delete it and run python -m minivista features") from None
+
+
+FEW_SHOT = 10  # training clips per class in the sensitive probe
+
+
+def style_probes(features: dict, scale: Scale) -> dict:
+    """Linear probes of style and of content code on frozen features, two ways:
+
+    full      clip-level features (time-mean, both views), the whole training split; these
+              saturate near 100% on our renders, so they cannot tell backbones apart;
+    few_shot  the front view's first window only (one ViViT pass), FEW_SHOT training clips per
+              class: how much a single look holds, the probe that separates backbones.
+    """
+    meta = [json.loads(line) for line in (world_dir(scale) / "style" / "meta.jsonl").read_text().splitlines() if line]
+    window_steps = PRESETS[scale.video.backbone].grid[0]
+    describe = {"full": lambda f: f.mean(axis=1).reshape(-1), "few_shot": lambda f: f[0, :window_steps].mean(axis=0)}
+    train = [m for m in meta if m["split"] == "train"]
+    test = [m for m in meta if m["split"] == "test"]
+    results = {}
+    for label, field in (("style", "style"), ("action", "content_code")):
+        by_class: dict = {}
+        for m in train:
+            by_class.setdefault(m[field], []).append(m)
+        rows = {"full": train, "few_shot": [m for group in by_class.values() for m in group[:FEW_SHOT]]}
+        for kind, pick in describe.items():
+            train_x = np.stack([pick(features[m["id"]]) for m in rows[kind]])
+            test_x = np.stack([pick(features[m["id"]]) for m in test])
+            results[f"{label}_{kind}"] = linear_probe(train_x, [m[field] for m in rows[kind]], test_x,
+                                                      [m[field] for m in test])["top1"]
+    return results
+
+
+def choose_backbone(report: dict) -> dict:
+    """Keep the backbone with the higher mean few-shot probe (style and action); record the margin."""
+    score = {name: float(np.mean([p["style_few_shot"], p["action_few_shot"]])) for name, p in report["probes"].items()}
+    choice = max(score, key=score.get)
+    return {**report, "scores": score, "choice": choice, "margin": score[choice] - min(score.values())}
+
+
+def _load_backbone(path: Path, preset: str) -> ViViT:
+    backbone = ViViT(PRESETS[preset])
+    try:
+        backbone.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"backbone checkpoint {path} is missing: run python -m minivista features") from None
+    except (RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
+        raise ValueError(f"backbone checkpoint {path} is corrupt ({error}); delete it and rerun") from None
+    return backbone.eval().requires_grad_(False)
+
+
+def frozen_backbone(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[ViViT, dict]:
+    """The default frozen ViViT of a scale and its report; made (and its features cached) when missing.
+
+    Makes a seeded random backbone and a self-supervised one, caches both feature sets, probes
+    style and action on each (`style_probes`), and keeps the better one (`choose_backbone`).
+    """
+    folder = artifact_dir(scale) / "vivit"
+    report_path = folder / "backbone.json"
+    if report_path.exists():
+        report = json.loads(report_path.read_text())
+        return _load_backbone(folder / f"{report['choice']}.pt", scale.video.backbone), report
+    preset = PRESETS[scale.video.backbone]
+    torch.manual_seed(scale.seed)
+    candidates = {"random": ViViT(preset).eval().requires_grad_(False)}
+    ssl = ViViT(preset)
+    meta = [json.loads(line) for line in (world_dir(scale) / "style" / "meta.jsonl").read_text().splitlines() if line]
+    train_videos = [load_video(video_dir(scale), m["id"]) for m in meta if m["split"] == "train"]
+    start = time.perf_counter()
+    history = pretrain(ssl, train_videos, scale.video.ssl_steps, scale.video.ssl_batch, scale.video.ssl_lr,
+                       scale.seed, device, progress)
+    ssl_seconds = time.perf_counter() - start
+    candidates["ssl"] = ssl.cpu()
+    report = {"seed": scale.seed, "ssl_steps": scale.video.ssl_steps, "ssl_seconds": round(ssl_seconds, 1),
+              "ssl_loss_first": history[0], "ssl_loss_last": float(np.mean(history[-10:])), "ssl_history": history,
+              "probes": {}, "keys": {}}
+    for name, backbone in candidates.items():
+        key = backbone_key(backbone, scale)
+        atomic_torch_save(folder / f"{name}.pt", backbone.state_dict())
+        features = compute_features(backbone, scale, key, "style", device, progress)
+        report["keys"][name] = key
+        report["probes"][name] = style_probes(features, scale)
+    report = choose_backbone(report)
+    atomic_write_json(report_path, report)
+    return candidates[report["choice"]], report
