@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from .config import Scale, artifact_dir, world_dir
+from .data import MotionDataset
 from .dualae import DOWNSAMPLE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
 from .motion import Normalizer, features_to_joints
 from .probes import linear_probe
@@ -39,7 +40,7 @@ STAGE1_PRESETS = {
 
 
 @dataclass
-class Clip:
+class TrainingClip:
     id: str
     motion: np.ndarray                 # (T, 67) normalised features
     video: np.ndarray | None = None    # (2, ceil(T/4), D) cached ViViT steps
@@ -50,28 +51,29 @@ class Clip:
 class Stage1Data:
     normalizer: Normalizer
     styles: list[str]
-    content: dict[str, list[Clip]]     # split -> motion-only clips
-    style: dict[str, list[Clip]]       # split -> paired clips
+    content: dict[str, list[TrainingClip]]  # split -> motion-only clips
+    style: dict[str, list[TrainingClip]]    # split -> paired clips
 
 
 def load_data(scale: Scale, features: dict) -> Stage1Data:
+    """Both sets through `MotionDataset`, the loader that reads real HumanML3D and 100STYLE too."""
     world = world_dir(scale)
-    normalizer = Normalizer.load(world / "content")  # one feature space for every set
     styles = json.loads((world / "world.json").read_text())["styles"]
+    normalizer = Normalizer.load(world / "content")  # one feature space for every set
 
     def read(dataset, with_video):
-        splits = {"train": [], "val": [], "test": []}
-        for line in (world / dataset / "meta.jsonl").read_text().splitlines():
-            meta = json.loads(line)
-            motion = normalizer.normalize(np.load(world / dataset / "new_joint_vecs" / f"{meta['id']}.npy")).astype(np.float32)
-            clip = Clip(meta["id"], motion, features[meta["id"]] if with_video else None, styles.index(meta["style"]))
-            splits[meta["split"]].append(clip)
+        splits = {}
+        for split in ("train", "val", "test"):
+            clips = MotionDataset(world / dataset, split, known_styles=tuple(styles))
+            splits[split] = [TrainingClip(clip.id, normalizer.normalize(clip.features).astype(np.float32),
+                                          features[clip.id] if with_video else None, styles.index(clip.style))
+                             for clip in clips]
         return splits
 
     return Stage1Data(normalizer, styles, read("content", False), read("style", True))
 
 
-def crop_batch(clips: list[Clip], size: int, frames: int, rng: np.random.Generator, with_video: bool):
+def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random.Generator, with_video: bool):
     """Random aligned crops: motion (B, frames, 67), video (B, 2, frames/4, D), styles (B,)."""
     picks = [clips[int(i)] for i in rng.integers(len(clips), size=size)]
     steps = frames // DOWNSAMPLE
@@ -173,7 +175,7 @@ def evaluate(model: DualAE, data: Stage1Data, split: str = "test", device: str =
 
 
 @torch.no_grad()
-def video_latents(model: DualAE, clips: list[Clip], device: str = "cpu") -> list[torch.Tensor]:
+def video_latents(model: DualAE, clips: list[TrainingClip], device: str = "cpu") -> list[torch.Tensor]:
     return [model.encode_video(torch.from_numpy(c.video)[None].to(device))[0].cpu() for c in clips]
 
 
