@@ -36,7 +36,7 @@ def main():
         clip_features(backbone, video, scale.video.feature_batch, args.device)
     print(f"feature extraction: {len(videos) / (time.perf_counter() - start):.1f} clips/s (both views, {torch.get_num_threads()} threads)")
 
-    checkpoint = run_dir(scale) / "checkpoint.pt"
+    checkpoint = run_dir(scale) / "checkpoint.pt"  # the default config's run
     if checkpoint.exists():
         print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")
     trainer, data = train_dualae(scale, device=args.device, progress=True)

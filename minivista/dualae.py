@@ -47,6 +47,7 @@ class DualAEConfig:
     dilations: tuple = (9, 3, 1)       # of the residual blocks in every stage
     velocity_weight: float = 0.5       # weight of the velocity term inside reconstruction
     joint_weight: float = 2.0          # weight of the joint-position term (metres)
+    root_weight: float = 10.0          # extra weight of the root dims 0:4 inside reconstruction
     align_weight: float = 1.0
     style_weight: float = 0.3
     adversarial_weight: float = 0.05
@@ -200,11 +201,21 @@ def phase_weights(config: DualAEConfig, progress: float) -> dict[str, float]:
     }
 
 
-def reconstruction_loss(predicted, target, velocity_weight: float):
-    """SmoothL1 on features and on their frame-to-frame change (REFERENCE §2: reconstruction + velocity)."""
-    position = F.smooth_l1_loss(predicted, target)
-    velocity = F.smooth_l1_loss(predicted[:, 1:] - predicted[:, :-1], target[:, 1:] - target[:, :-1])
-    return position + velocity_weight * velocity
+ROOT_DIMS = slice(0, 4)  # rotation velocity, X/Z velocity, height
+
+
+def reconstruction_loss(predicted, target, velocity_weight: float, root_weight: float = 1.0):
+    """SmoothL1 on features and on their frame-to-frame change (REFERENCE §2: reconstruction + velocity).
+
+    The root dims get `root_weight` more: the root's X/Z velocity is 2 of 67 dims but integrates
+    into the whole path, so a small error there is most of the global joint error.
+    """
+    weights = torch.ones(predicted.shape[-1], device=predicted.device)
+    weights[ROOT_DIMS] = root_weight
+    weights = weights / weights.mean()
+    position = (F.smooth_l1_loss(predicted, target, reduction="none") * weights).mean()
+    change = F.smooth_l1_loss(predicted[:, 1:] - predicted[:, :-1], target[:, 1:] - target[:, :-1], reduction="none")
+    return position + velocity_weight * (change * weights).mean()
 
 
 def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_motion, video_features, style_labels,
@@ -225,7 +236,7 @@ def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_mot
     # One decoder reads either latent: this step decodes the motion latent or the video one.
     target = torch.cat([motion, video_motion]) if not decode_video else video_motion
     decoded = model.decode(latent_motion if not decode_video else latent_video)
-    losses = {"reconstruction": reconstruction_loss(decoded, target, c.velocity_weight)}
+    losses = {"reconstruction": reconstruction_loss(decoded, target, c.velocity_weight, c.root_weight)}
     losses["joints"] = (model.to_joints(decoded) - model.to_joints(target)).abs().mean()
     losses["alignment"] = F.mse_loss(latent_video, paired_motion_latent.detach())  # stop-gradient on the motion side
     token = model.style_token(latent_video)

@@ -8,6 +8,7 @@ cached video features. Crops start on a latent step (a multiple of 4 motion fram
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -96,8 +97,15 @@ def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random
     return motion, torch.from_numpy(np.stack(videos)), torch.tensor([c.style for c in picks])
 
 
-def run_dir(scale: Scale, name: str = "dualae") -> Path:
-    return artifact_dir(scale) / "runs" / name
+def config_tag(config: Stage1Config) -> str:
+    """8 hex digits naming a Stage 1 config (its training seed and device aside)."""
+    described = json.dumps(asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), sort_keys=True)
+    return hashlib.sha256(described.encode()).hexdigest()[:8]
+
+
+def run_dir(scale: Scale, name: str = "dualae", config: Stage1Config | None = None) -> Path:
+    """A run's folder; named by its config, so that a changed config trains afresh."""
+    return artifact_dir(scale) / "runs" / f"{name}-{config_tag(config or STAGE1_PRESETS[scale.name])}"
 
 
 def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Path | None = None, device: str = "cpu",
@@ -114,7 +122,7 @@ def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Pa
     model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std)
     discriminator = Discriminator(dualae_config)
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
-    out = Path(out) if out else run_dir(scale)
+    out = Path(out) if out else run_dir(scale, config=config)
     trainer = Trainer(model, config.train, out / "checkpoint.pt",
                       run_config={"stage1": json.loads(json.dumps(asdict(replace(config, train=None)))),
                                   "backbone_key": key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},

@@ -121,3 +121,13 @@ def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
         load_features(tmp_path / "f.npz", "bbbb")
     with pytest.raises(FileNotFoundError, match="minivista features"):
         load_features(tmp_path / "none.npz", "aaaa")
+
+
+def test_root_dims_weigh_more_in_reconstruction():
+    from minivista.dualae import reconstruction_loss
+    target = torch.zeros(2, 8, 67)
+    root_error, joint_error = target.clone(), target.clone()
+    root_error[..., 1] = 0.5      # the root's sideways velocity is off
+    joint_error[..., 10] = 0.5    # one local joint coordinate is off by as much
+    assert reconstruction_loss(root_error, target, 0.5, root_weight=10.0) > 5 * reconstruction_loss(joint_error, target, 0.5, root_weight=10.0)
+    assert torch.isclose(reconstruction_loss(root_error, target, 0.5, 1.0), reconstruction_loss(joint_error, target, 0.5, 1.0))
