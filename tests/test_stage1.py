@@ -131,3 +131,25 @@ def test_root_dims_weigh_more_in_reconstruction():
     joint_error[..., 10] = 0.5    # one local joint coordinate is off by as much
     assert reconstruction_loss(root_error, target, 0.5, root_weight=10.0) > 5 * reconstruction_loss(joint_error, target, 0.5, root_weight=10.0)
     assert torch.isclose(reconstruction_loss(root_error, target, 0.5, 1.0), reconstruction_loss(joint_error, target, 0.5, 1.0))
+
+
+def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
+    from minivista.stage1 import load_dualae
+    mean, std = torch.linspace(-1, 1, 67), torch.linspace(0.5, 2, 67)
+    model = DualAE(CONFIG, mean, std)
+    trainer = Trainer(model, TrainConfig(steps=1, ema_decay=None), tmp_path / "ckpt.pt",
+                      run_config={"dualae": CONFIG.__dict__})
+    trainer.fit(lambda i, p: {"total": model.decode(model.encode_motion(torch.randn(2, 8, 67))).pow(2).mean()})
+    loaded = load_dualae(tmp_path / "ckpt.pt")
+    motion = torch.randn(1, 16, 67)
+    assert torch.allclose(loaded.decode(loaded.encode_motion(motion)), model.eval().decode(model.encode_motion(motion)))
+    assert torch.equal(loaded.feature_std, std) and loaded.to_joints(torch.zeros(1, 4, 67)).shape == (1, 4, 22, 3)
+
+
+def test_asking_for_cuda_without_it_is_a_clear_error():
+    from minivista.training import resolve_device
+    if torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(RuntimeError, match="--device cpu"):
+        resolve_device("cuda")
+    assert resolve_device("cpu").type == "cpu"
