@@ -3,7 +3,7 @@
 Training batches mix two sources every step: motion-only crops of the content and style sets
 (the motion branch must serve Stage 2's content set) and paired crops of the style set with their
 cached video features. Crops start on a latent step (a multiple of 4 motion frames), so a crop of
-`crop_frames` motion frames pairs with exactly crop_frames / 4 video steps.
+L motion frames pairs with exactly L / 4 video steps; L alternates between short and long crops.
 """
 
 from __future__ import annotations
@@ -28,14 +28,18 @@ from .video_features import backbone_key, feature_path, frozen_backbone, load_fe
 @dataclass(frozen=True)
 class Stage1Config:
     dualae: DualAEConfig = field(default_factory=DualAEConfig)
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=3000, lr=1e-3, ema_decay=0.99))
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=2000, lr=1e-3, ema_decay=0.99))
     motion_batch: int = 32             # motion-only crops per step
     video_batch: int = 32              # paired (motion, video) crops per step
-    crop_frames: int = 40              # motion frames per crop (HumanML3D's shortest clip)
+    # Motion frames per crop, one length per step in turn. The convolutions see about 100 frames,
+    # so 40-frame crops alone teach them only positions near a sequence's edge: decoding a whole
+    # clip then overshoots the root's speed by 16%. Long crops come from clips that long.
+    crop_frames: tuple = (40, 96)
 
 
 STAGE1_PRESETS = {
-    "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60), motion_batch=8, video_batch=8),
+    "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60), motion_batch=8, video_batch=8,
+                       crop_frames=(40, 64)),
     "small": Stage1Config(),
 }
 
@@ -129,12 +133,19 @@ def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Pa
                       extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
     rng = np.random.default_rng([scale.seed, trainer.step])
     motion_only = data.content["train"] + data.style["train"]
+
+    def long_enough(clips, frames):
+        eligible = [c for c in clips if len(c.motion) >= frames]
+        return eligible or clips
+    pools = {frames: (long_enough(motion_only, frames), long_enough(data.style["train"], frames))
+             for frames in config.crop_frames}
     device_ = trainer.device
 
     def step(index: int, progress_fraction: float) -> dict:
-        motion = crop_batch(motion_only, config.motion_batch, config.crop_frames, rng, False).to(device_)
-        video_motion, video, styles = (t.to(device_) for t in crop_batch(data.style["train"], config.video_batch,
-                                                                           config.crop_frames, rng, True))
+        frames = config.crop_frames[index % len(config.crop_frames)]
+        motion_pool, video_pool = pools[frames]
+        motion = crop_batch(motion_pool, config.motion_batch, frames, rng, False).to(device_)
+        video_motion, video, styles = (t.to(device_) for t in crop_batch(video_pool, config.video_batch, frames, rng, True))
         return dualae_losses(model, discriminator, motion, video_motion, video, styles, progress_fraction,
                              decode_video=bool(rng.integers(2)))
 
