@@ -59,6 +59,17 @@ def parse_text_file(text: str) -> list[Caption]:
     return captions
 
 
+def read_meta(root: str | Path) -> list[dict]:
+    """The records of a dataset's meta.jsonl, one dict per clip, in file order."""
+    path = Path(root) / "meta.jsonl"
+    try:
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path} not found: build the dataset first (python -m data_synth --out DIR)") from None
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is corrupt ({error}); rebuild the dataset") from None
+
+
 class MotionDataset:
     """One split of a HumanML3D-layout dataset, clips kept to MIN_FRAMES <= T < MAX_FRAMES."""
 
@@ -70,12 +81,7 @@ class MotionDataset:
             raise FileNotFoundError(f"{split_file} not found: is {self.root} a dataset in HumanML3D's layout? "
                                     "Build the synthetic one with: python -m data_synth --out DIR")
         self.normalizer = Normalizer.load(self.root)
-        meta = {}
-        if (self.root / "meta.jsonl").exists():
-            for line in (self.root / "meta.jsonl").read_text().splitlines():
-                if line.strip():
-                    record = json.loads(line)
-                    meta[record["id"]] = record
+        meta = {r["id"]: r for r in read_meta(self.root)} if (self.root / "meta.jsonl").exists() else {}
         self.clips: list[Clip] = []
         for clip_id in split_file.read_text().split():
             features = self._load_features(clip_id)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import RenderConfig
+from .data import read_meta
 from .io import atomic_save_npz, atomic_write_json
 from .skeleton import NUM_JOINTS, PARENTS
 
@@ -213,7 +214,7 @@ def render_dataset(dataset_dir: str | Path, video_dir: str | Path, config: Rende
     else:
         atomic_write_json(settings_path, settings)
     if ids is None:
-        ids = [json.loads(line)["id"] for line in (dataset_dir / "meta.jsonl").read_text().splitlines() if line]
+        ids = [record["id"] for record in read_meta(dataset_dir)]
     todo = [clip_id for clip_id in ids if not video_path(video_dir, clip_id).exists()]
     start, frames = time.perf_counter(), 0
     iterator = todo

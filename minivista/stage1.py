@@ -113,15 +113,17 @@ def run_dir(scale: Scale, name: str = "dualae", config: Stage1Config | None = No
 
 
 def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Path | None = None, device: str = "cpu",
-                 progress: bool = False, features: dict | None = None, data: Stage1Data | None = None):
-    """Train (or resume, or load a finished) DualAE. Returns (trainer, data)."""
+                 progress: bool = False, data: Stage1Data | None = None):
+    """Train (or resume, or load a finished) DualAE. Returns (trainer, data).
+
+    `data` (from an earlier call) saves reloading the sets when several variants are trained.
+    """
     config = config or STAGE1_PRESETS[scale.name]
     config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
     backbone, report = frozen_backbone(scale, device)
     key = backbone_key(backbone, scale)
     if data is None:
-        features = features if features is not None else load_features(feature_path(scale, key), key)
-        data = load_data(scale, features)
+        data = load_data(scale, load_features(feature_path(scale, key), key))
     dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=backbone.config.width)
     model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std)
     discriminator = Discriminator(dualae_config)
@@ -187,7 +189,7 @@ def evaluate(model: DualAE, data: Stage1Data, split: str = "test", device: str =
             errors[branch].append(np.linalg.norm(joints - truth, axis=-1).mean())
             local = (joints - joints[:, :1]) - (truth - truth[:, :1])
             errors[f"{branch}_local"].append(np.linalg.norm(local, axis=-1).mean())
-    probes = style_probes(model, data, split, device)
+    probes = token_probes(model, data, split, device)
     return {"mpjpe_motion_cm": 100 * float(np.mean(errors["motion"])), "mpjpe_video_cm": 100 * float(np.mean(errors["video"])),
             "mpjpe_motion_local_cm": 100 * float(np.mean(errors["motion_local"])),
             "mpjpe_video_local_cm": 100 * float(np.mean(errors["video_local"])), "clips": len(data.style[split]), **probes}
@@ -199,7 +201,7 @@ def video_latents(model: DualAE, clips: list[TrainingClip], device: str = "cpu")
 
 
 @torch.no_grad()
-def style_probes(model: DualAE, data: Stage1Data, split: str = "test", device: str = "cpu") -> dict:
+def token_probes(model: DualAE, data: Stage1Data, split: str = "test", device: str = "cpu") -> dict:
     """Linear probes of style on the style token, on mean+std pooling and on mean pooling of z_v."""
     train_latents = video_latents(model, data.style["train"], device)
     test_latents = video_latents(model, data.style[split], device)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .config import Scale, artifact_dir, video_dir, world_dir
+from .data import read_meta
 from .io import atomic_save_npz, atomic_torch_save, atomic_write_json
 from .probes import linear_probe
 from .render import load_video
@@ -62,7 +63,7 @@ def compute_features(backbone: ViViT, scale: Scale, key: str, dataset: str = "st
                      progress: bool = False) -> dict:
     """Features of every rendered clip of a dataset, written to one .npz (atomically) and returned."""
     world = world_dir(scale) / dataset
-    ids = [json.loads(line)["id"] for line in (world / "meta.jsonl").read_text().splitlines() if line]
+    ids = [record["id"] for record in read_meta(world)]
     iterator = ids
     if progress:
         from tqdm.auto import tqdm
@@ -100,7 +101,7 @@ def style_probes(features: dict, scale: Scale) -> dict:
     few_shot  the front view's first window only (one ViViT pass), FEW_SHOT training clips per
               class: how much a single look holds, the probe that separates backbones.
     """
-    meta = [json.loads(line) for line in (world_dir(scale) / "style" / "meta.jsonl").read_text().splitlines() if line]
+    meta = read_meta(world_dir(scale) / "style")
     window_steps = PRESETS[scale.video.backbone].grid[0]
     describe = {"full": lambda f: f.mean(axis=1).reshape(-1), "few_shot": lambda f: f[0, :window_steps].mean(axis=0)}
     train = [m for m in meta if m["split"] == "train"]
@@ -152,7 +153,7 @@ def frozen_backbone(scale: Scale, device: str = "cpu", progress: bool = False) -
     torch.manual_seed(scale.seed)
     candidates = {"random": ViViT(preset).eval().requires_grad_(False)}
     ssl = ViViT(preset)
-    meta = [json.loads(line) for line in (world_dir(scale) / "style" / "meta.jsonl").read_text().splitlines() if line]
+    meta = read_meta(world_dir(scale) / "style")
     train_videos = [load_video(video_dir(scale), m["id"]) for m in meta if m["split"] == "train"]
     start = time.perf_counter()
     history = pretrain(ssl, train_videos, scale.video.ssl_steps, scale.video.ssl_batch, scale.video.ssl_lr,
