@@ -2,7 +2,7 @@
 
     python benchmarks/bench_dualae.py --scale small [--device cpu]
 
-Budgets (issue 3, held-out clips): motion-branch MPJPE <= 3 cm, video-branch MPJPE <= 6 cm, style
+Budgets (issue 3, held-out clips; MPJPE with the pelvis aligned per frame): motion-branch MPJPE <= 3 cm, video-branch MPJPE <= 6 cm, style
 token probe >= 95%, training <= 10 minutes. Last line: DUALAE_SUMMARY ... (as notebook 04 prints).
 """
 
@@ -47,8 +47,9 @@ def main():
               "style_probe_top1 >= 0.95": metrics["style_probe_top1"] >= 0.95, "training <= 10 min": trainer.seconds <= 600}
     for name, ok in checks.items():
         print(f"  {name:26s} {'met' if ok else 'MISSED'}")
-    print(f"root-relative MPJPE: motion {metrics['mpjpe_motion_local_cm']:.2f} cm, video {metrics['mpjpe_video_local_cm']:.2f} cm "
-          f"on {metrics['clips']} held-out clips")
+    print(f"MPJPE (pelvis aligned): motion {metrics['mpjpe_motion_cm']:.2f} cm, video {metrics['mpjpe_video_cm']:.2f} cm; "
+          f"without alignment (the path's drift counts): motion {metrics['path_error_motion_cm']:.2f} cm, "
+          f"video {metrics['path_error_video_cm']:.2f} cm; on {metrics['clips']} held-out clips")
     print(summary_line(metrics))
 
 

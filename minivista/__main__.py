@@ -1,9 +1,14 @@
-"""python -m minivista main|render|features|train-dualae --scale ci|small --seed N [--device cpu|cuda]
+"""python -m minivista main|render|features|train-dualae|train|sample --scale ci|small --seed N [--device cpu|cuda]
 
-`main` builds the synthetic world (or reuses it), renders clips of the paper's five styles, and
-writes an animation and a summary into --out. `render` renders both views of every style-set clip.
-`features` makes the frozen ViViT backbone (self-supervised, or random if that probes better) and
-caches its features. `train-dualae` trains Stage 1 and prints its DUALAE_SUMMARY line.
+`main` builds the synthetic world (or reuses it), renders clips of the paper's five styles, trains
+the model end to end (what is missing) and samples a few prompts in a few styles into --out.
+`render` renders both views of every style-set clip. `features` makes the frozen ViViT backbone
+(self-supervised, or random if that probes better) and caches its features. `train-dualae` trains
+Stage 1 and prints its DUALAE_SUMMARY line. `train` trains Stage 2 (and Stage 1 if missing).
+`sample` generates a motion from a prompt and a style reference:
+
+    python -m minivista sample --text "a person walks forward" --style Aeroplane --cfg 3way \
+        --s-text 4.5 --s-style 2.0 --length 120 --seed 0 --out walk.gif --joints walk.npy
 """
 
 from __future__ import annotations
@@ -40,12 +45,40 @@ def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
     from PIL import Image
     Image.fromarray(strip).save(out / "styles_front_left.png")
     gif = save_gif(animate_skeletons(motions, titles=walks, stride=2), out / "styles_walk.gif", fps=10)
+    print(f"world animation: {gif}\nrenders: {out / 'styles_front_left.png'}")
+    training = train_job(scale.name, seed, "cpu", None)
+    samples = sample_grid(scale, out / "samples", seed)
     result = {"scale": scale.name, "seed": seed, "world": str(world), "counts": summary["counts"],
               "rendered_clips": list(videos), "animation": str(gif), "frames_png": str(out / "styles_front_left.png"),
-              "seconds": round(time.perf_counter() - start, 1)}
+              "training": training, "samples": samples, "seconds": round(time.perf_counter() - start, 1)}
     atomic_write_json(out / "summary.json", result)
-    print(f"animation: {gif}\nrenders: {out / 'styles_front_left.png'}\nsummary: {out / 'summary.json'}")
+    print("samples:\n" + "\n".join(f"  {s['gif']}  ({s['text']!r}, {s['style']})" for s in samples))
+    print(f"summary: {out / 'summary.json'}")
     return result
+
+
+MAIN_PROMPTS = ("a person walks forward", "a person jumps in place", "a person waves with the right hand")
+MAIN_STYLES = ("Aeroplane", "Robot", "Chicken")
+
+
+def sample_grid(scale, out: Path, seed: int) -> list[dict]:
+    """Each of MAIN_PROMPTS in each of MAIN_STYLES with 3-way guidance at the paper's scales."""
+    from .guidance import Guidance
+    from .sampling import generate_joints, style_by_name
+    from .viewing import animate_skeletons, save_gif
+
+    model, text_encoder, normalizer = load_trained(scale, None, "cpu")
+    guidance = Guidance(SAMPLE_DEFAULTS["cfg"], SAMPLE_DEFAULTS["s_text"], SAMPLE_DEFAULTS["s_style"])
+    results = []
+    for style in MAIN_STYLES:
+        reference = style_by_name(style, scale)
+        joints = generate_joints(model, text_encoder, list(MAIN_PROMPTS), [reference] * len(MAIN_PROMPTS),
+                                 [120] * len(MAIN_PROMPTS), guidance, seed, normalizer)
+        for text, motion in zip(MAIN_PROMPTS, joints):
+            name = f"{style}_{text.replace(' ', '_')}.gif"
+            gif = save_gif(animate_skeletons([motion], titles=[f"{text} | {style}"], stride=2), out / name, fps=10)
+            results.append({"gif": str(gif), "text": text, "style": style, "reference_clip": reference.clip_id, "seed": seed})
+    return results
 
 
 def render_job(scale_name: str | None, seed: int) -> dict:
@@ -90,6 +123,109 @@ def train_dualae_job(scale_name: str | None, seed: int, device: str, out: Path |
     return metrics
 
 
+def train_job(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+    from .stage2 import train_vista
+
+    features_job(scale_name, seed, device)
+    scale = get_scale(scale_name, seed)
+    trainer, data, report = train_vista(scale, out=out, device=device, progress=True)
+    last = trainer.history[-1] if trainer.history else {}
+    result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
+              "skipped_steps": trainer.skipped, **report, "last_losses": last}
+    print(json.dumps(result, indent=2))
+    return result
+
+
+SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
+
+
+def load_trained(scale, checkpoint: Path | None, device: str):
+    """(model, text encoder, normaliser) of a trained Stage 2 run (the scale's default run if none given)."""
+    from .motion import Normalizer
+    from .stage2 import load_vista, run_dir
+    from .text import make_text_encoder
+    from .training import load_checkpoint
+
+    checkpoint = checkpoint or run_dir(scale) / "checkpoint.pt"
+    if not Path(checkpoint).exists():
+        raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
+                                f"--scale {scale.name} (or pass --checkpoint)")
+    model = load_vista(checkpoint, device)
+    text_encoder = make_text_encoder(load_checkpoint(checkpoint)["run_config"]["stage2"]["text_encoder"], device=device)
+    return model, text_encoder, Normalizer.load(world_dir(scale) / "content")
+
+
+def sample_job(args) -> dict:
+    from .guidance import Guidance
+    from .io import atomic_save_npy
+    from .sampling import generate_joints, style_by_name, style_from_video
+    from .viewing import animate_skeletons, save_gif
+
+    scale = get_scale(args.scale, 0)
+    model, text_encoder, normalizer = load_trained(scale, args.checkpoint, args.device)
+    if args.style_video:
+        reference = style_from_video(args.style_video, scale, args.device)
+    else:
+        reference = style_by_name(args.style, scale, device=args.device)
+    guidance = Guidance(args.cfg, args.s_text, args.s_style)
+    joints = generate_joints(model, text_encoder, [args.text], [reference], [args.length], guidance, args.seed, normalizer,
+                             args.temperature, args.device)[0]
+    title = f"{args.text} | {reference.name} | {args.cfg} seed {args.seed}"
+    gif = save_gif(animate_skeletons([joints], titles=[title], stride=2), args.out, fps=10)
+    result = {"gif": str(gif), "text": args.text, "style": reference.name, "reference_clip": reference.clip_id,
+              "cfg": args.cfg, "s_text": args.s_text, "s_style": args.s_style, "length": args.length, "seed": args.seed}
+    if args.joints:
+        atomic_save_npy(args.joints, joints.astype(np.float32))
+        result["joints"] = str(args.joints)
+    print(json.dumps(result, indent=2))
+    return result
+
+
+def evaluate_job(args) -> dict:
+    from .evaluation import EVALUATION_PRESETS, evaluate_model, evaluators_for, settings_for
+    from .guidance import Guidance
+    from .io import atomic_write_json
+    from .reproduce import _plain
+    from dataclasses import asdict
+
+    from .stage2 import prepare_data, run_dir, stage1_model
+    from .training import load_checkpoint
+
+    scale = get_scale(args.scale, args.seed)
+    model, text_encoder, _ = load_trained(scale, args.checkpoint, args.device)
+    checkpoint = args.checkpoint or run_dir(scale) / "checkpoint.pt"
+    stage1 = Path(load_checkpoint(checkpoint)["run_config"]["stage1_checkpoint"])
+    dualae, features = stage1_model(scale, args.device, checkpoint=stage1)
+    data = prepare_data(scale, dualae, text_encoder, features)
+    if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):
+        raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
+                         "it was trained on other data; pass the scale it was trained at, or train again")
+    config = EVALUATION_PRESETS[scale.name]
+    evaluators = evaluators_for(scale, data, config.evaluator, args.device)
+    guidance = Guidance(args.cfg, args.s_text, args.s_style)
+    start = time.perf_counter()
+    result = evaluate_model(model, settings_for(scale, data, config), guidance, evaluators, text_encoder, data, config, args.seed)
+    output = {"checkpoint": str(checkpoint), "guidance": asdict(guidance),
+              "seed": args.seed, "replications": config.replications, "evaluators": evaluators.report,
+              "seconds": round(time.perf_counter() - start, 1),
+              **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}}
+    atomic_write_json(args.out, _plain(output))
+    print(json.dumps(_plain({k: v for k, v in output.items() if "per_style" not in k}), indent=1))
+    print(f"results: {args.out}")
+    return output
+
+
+def reproduce_job(args) -> dict:
+    from .reproduce import reproduce
+
+    features_job(args.scale, args.seed, args.device)
+    scale = get_scale(args.scale, args.seed)
+    results = reproduce(scale, args.out, args.device, progress=True)
+    print((args.out / "results.md").read_text())
+    print(f"results: {args.out / 'results.json'}, {args.out / 'results.md'}, plots in {args.out}")
+    return results
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m minivista")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -107,6 +243,41 @@ def main(argv=None) -> None:
         command.add_argument("--seed", type=int, default=0)
         command.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         command.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
+    train = commands.add_parser("train", help="train VISTA (Stage 2; Stage 1 first if missing)")
+    train.add_argument("--scale", choices=sorted(SCALES), default=None)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    train.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
+    sample = commands.add_parser("sample", help="generate a motion from a prompt and a style reference")
+    sample.add_argument("--text", required=True)
+    reference = sample.add_mutually_exclusive_group(required=True)
+    reference.add_argument("--style", help="a style's name: a held-out reference clip of it")
+    reference.add_argument("--style-video", type=Path, help="our renderer's .npz, or a .npy of frames (T, H, W, 3)")
+    sample.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
+    sample.add_argument("--s-text", type=float, default=SAMPLE_DEFAULTS["s_text"], help="text scale (2-way: its scale s)")
+    sample.add_argument("--s-style", type=float, default=SAMPLE_DEFAULTS["s_style"], help="style scale (3-way)")
+    sample.add_argument("--length", type=int, default=120, help="frames at 20 fps, a multiple of 4 in 40..196")
+    sample.add_argument("--temperature", type=float, default=1.0)
+    sample.add_argument("--seed", type=int, default=0)
+    sample.add_argument("--out", type=Path, default=Path("sample.gif"))
+    sample.add_argument("--joints", type=Path, default=None, help="also write the (T, 22, 3) joints here")
+    sample.add_argument("--scale", choices=sorted(SCALES), default=None)
+    sample.add_argument("--checkpoint", type=Path, default=None, help="default: the scale's trained run")
+    sample.add_argument("--device", default="cpu")
+    evaluate = commands.add_parser("evaluate", help="evaluate a trained VISTA: results.json, a key per metric and setting")
+    evaluate.add_argument("--scale", choices=sorted(SCALES), default=None)
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--checkpoint", type=Path, default=None, help="default: the scale's trained run")
+    evaluate.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
+    evaluate.add_argument("--s-text", type=float, default=SAMPLE_DEFAULTS["s_text"])
+    evaluate.add_argument("--s-style", type=float, default=SAMPLE_DEFAULTS["s_style"])
+    evaluate.add_argument("--device", default="cpu")
+    evaluate.add_argument("--out", type=Path, default=Path("results.json"))
+    reproduce = commands.add_parser("reproduce", help="train what is missing, evaluate, write the Table 1 and 2 analogues")
+    reproduce.add_argument("--scale", choices=sorted(SCALES), default=None)
+    reproduce.add_argument("--seed", type=int, default=0)
+    reproduce.add_argument("--device", default="cpu")
+    reproduce.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     if args.command == "main":
         main_job(args.scale, args.seed, args.out)
@@ -116,7 +287,19 @@ def main(argv=None) -> None:
         features_job(args.scale, args.seed, args.device)
     elif args.command == "train-dualae":
         train_dualae_job(args.scale, args.seed, args.device, args.out)
+    elif args.command == "train":
+        train_job(args.scale, args.seed, args.device, args.out)
+    elif args.command == "sample":
+        sample_job(args)
+    elif args.command == "evaluate":
+        evaluate_job(args)
+    elif args.command == "reproduce":
+        reproduce_job(args)
 
 
 if __name__ == "__main__":
-    main()
+    from .text import MissingTextEncoder
+    try:
+        main()
+    except (ValueError, FileNotFoundError, MissingTextEncoder) as error:  # a user's mistake: the message, no traceback
+        raise SystemExit(f"error: {error}") from None

@@ -125,3 +125,16 @@ class MotionDataset:
         if caption.start == 0.0 and caption.end == 0.0:
             return slice(None)
         return slice(int(caption.start * FPS), int(caption.end * FPS))
+
+
+def transfer_pairs(root: str | Path, split: str = "test", known_styles: tuple[str, ...] = ()) -> tuple[MotionDataset, list]:
+    """The transfer set's (neutral source, styled truth) clip pairs of a split, and the set itself.
+
+    Each styled clip names its neutral source in meta `source_id`: the same content performed in
+    a style, the ground truth that zero-shot transfer is measured against.
+    """
+    dataset = MotionDataset(root, split, known_styles=known_styles)
+    by_id = {clip.id: clip for clip in dataset}
+    pairs = [(by_id[clip.meta["source_id"]], clip) for clip in dataset
+             if clip.meta.get("source_id") in by_id and clip.style != "neutral"]
+    return dataset, pairs

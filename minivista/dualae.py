@@ -37,7 +37,8 @@ DOWNSAMPLE = 4  # motion frames per latent step
 @dataclass(frozen=True)
 class DualAEConfig:
     feature_dim: int = 67              # motion features per frame
-    width: int = 192                   # channels of the convolution stacks
+    width: int = 192                   # channels of the motion encoder's and decoder's convolutions
+    video_width: int = 384             # channels of the video encoder (it runs at T/4, so width is cheap)
     latent_dim: int = 128              # channels C of the latent (B, C, T/4)
     video_dim: int = 128               # ViViT width D of the cached features
     views: int = 2                     # front and left
@@ -49,7 +50,7 @@ class DualAEConfig:
     joint_weight: float = 2.0          # weight of the joint-position term (metres)
     root_weight: float = 10.0          # extra weight of the root dims 0:4 inside reconstruction
     align_weight: float = 1.0
-    style_weight: float = 0.3
+    style_weight: float = 1.0
     adversarial_weight: float = 0.05
     cycle_weight: float = 0.1
     adversarial_from: float = 30 / 120  # fraction of training at which the adversarial loss starts
@@ -110,8 +111,8 @@ class VideoEncoder(nn.Module):
         super().__init__()
         self.views = c.views
         self.net = nn.Sequential(
-            nn.Conv1d(c.views * c.video_dim, c.width, 3, padding=1), residual_stack(c.width, c.dilations),
-            residual_stack(c.width, c.dilations), nn.SiLU(), nn.Conv1d(c.width, c.latent_dim, 3, padding=1))
+            nn.Conv1d(c.views * c.video_dim, c.video_width, 3, padding=1), residual_stack(c.video_width, c.dilations),
+            residual_stack(c.video_width, c.dilations), nn.SiLU(), nn.Conv1d(c.video_width, c.latent_dim, 3, padding=1))
 
     def forward(self, video_features):                                     # (B, V, S, D)
         if video_features.dim() != 4 or video_features.shape[1] != self.views:

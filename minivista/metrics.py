@@ -1,5 +1,10 @@
 """Metrics on motions. This file starts with the physical ones; evaluation adds the learned ones.
 
+MPJPE: mean per-joint position error. With `align_pelvis` (the default) the pelvis is subtracted
+in every frame first (Human3.6M's protocol 1, MoMask's reconstruction MPJPE): the pose's error.
+Without it the root's path counts too. Two motions of different lengths are compared over the
+shorter one.
+
 Foot skating ratio (GMD, SMooDi, VISTA; REFERENCE §6): a foot joint (10 or 11) is in contact at
 frame t when its height is below 5 cm at t and t+1; frame t skates when a foot in contact moves
 horizontally faster than 0.5 m/s, both at t and on a 5-frame mean. The ratio is skating frames
@@ -35,3 +40,91 @@ def foot_skating_ratio(joints: np.ndarray, lengths: np.ndarray | None = None, fp
     valid = np.arange(frames - 1)[None, :] < (lengths[:, None] - 1)
     ratio = (skating & valid).sum(axis=1) / np.maximum(lengths - 1, 1)
     return float(ratio[0]) if single else ratio
+
+
+def mpjpe(predicted: np.ndarray, truth: np.ndarray, align_pelvis: bool = True) -> float:
+    """Mean per-joint position error (metres) of two (T, 22, 3) motions, over the shorter length."""
+    predicted, truth = np.asarray(predicted, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    if predicted.ndim != 3 or truth.ndim != 3 or predicted.shape[1:] != truth.shape[1:]:
+        raise ValueError(f"motions must both be (T, J, 3), got {predicted.shape} and {truth.shape}")
+    frames = min(len(predicted), len(truth))
+    predicted, truth = predicted[:frames], truth[:frames]
+    if align_pelvis:
+        predicted, truth = predicted - predicted[:, :1], truth - truth[:, :1]
+    return float(np.linalg.norm(predicted - truth, axis=-1).mean())
+
+
+# ---------------------------------------------------------------------------------------------
+# Learned-embedding metrics (REFERENCE §6): inputs are evaluator embeddings, (N, D) arrays
+# ---------------------------------------------------------------------------------------------
+
+def _psd_sqrt(matrix: np.ndarray) -> np.ndarray:
+    values, vectors = np.linalg.eigh((matrix + matrix.T) / 2)
+    return (vectors * np.sqrt(np.clip(values, 0, None))) @ vectors.T
+
+
+def fid(generated: np.ndarray, real: np.ndarray) -> float:
+    """|μ_g − μ_r|² + Tr(Σ_g + Σ_r − 2 (Σ_g Σ_r)^½).
+
+    Tr((Σ_g Σ_r)^½) is computed as Tr((Σ_r^½ Σ_g Σ_r^½)^½), a symmetric matrix with the same
+    eigenvalues, so no complex square roots appear.
+    """
+    generated, real = np.asarray(generated, np.float64), np.asarray(real, np.float64)
+    if generated.ndim != 2 or generated.shape[1] != real.shape[1] or min(len(generated), len(real)) < 2:
+        raise ValueError(f"FID needs two (N >= 2, D) sets of the same D, got {generated.shape} and {real.shape}")
+    mean_g, mean_r = generated.mean(0), real.mean(0)
+    cov_g, cov_r = np.cov(generated, rowvar=False), np.cov(real, rowvar=False)
+    root_r = _psd_sqrt(cov_r)
+    cross = np.sqrt(np.clip(np.linalg.eigvalsh(root_r @ cov_g @ root_r), 0, None)).sum()
+    value = ((mean_g - mean_r) ** 2).sum() + np.trace(cov_g) + np.trace(cov_r) - 2 * cross
+    return float(max(value, 0.0))  # FID >= 0; rounding can leave -1e-7 for identical sets
+
+
+def r_precision(text: np.ndarray, motion: np.ndarray, group: int = 32, top_k: int = 3,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+    """Top-1..top_k retrieval accuracy of each motion's own text among `group` texts (Euclidean).
+
+    Rows i of `text` and `motion` are a pair. Pairs are shuffled into groups of `group`; a leftover
+    smaller than a group is dropped. Returns (top_k,) accuracies; chance is k / group.
+    """
+    text, motion = np.asarray(text, np.float64), np.asarray(motion, np.float64)
+    if text.shape != motion.shape:
+        raise ValueError(f"text and motion embeddings must pair up row by row, got {text.shape} and {motion.shape}")
+    order = (rng or np.random.default_rng(0)).permutation(len(text))
+    hits, count = np.zeros(top_k), 0
+    for start in range(0, len(order) - group + 1, group):
+        rows = order[start:start + group]
+        distances = np.linalg.norm(motion[rows][:, None] - text[rows][None], axis=-1)     # (G, G)
+        rank = (distances < distances[np.arange(group), np.arange(group)][:, None]).sum(1)  # own text's rank
+        hits += (rank[:, None] < np.arange(1, top_k + 1)[None]).sum(0)
+        count += group
+    if count == 0:
+        raise ValueError(f"R-precision needs at least {group} pairs, got {len(text)}")
+    return hits / count
+
+
+def mm_distance(text: np.ndarray, motion: np.ndarray) -> float:
+    """Mean Euclidean distance between each motion and its own text."""
+    return float(np.linalg.norm(np.asarray(text) - np.asarray(motion), axis=-1).mean())
+
+
+def diversity(motion: np.ndarray, pairs: int = 300, rng: np.random.Generator | None = None) -> float:
+    """Mean distance between `pairs` random pairs of motions (REFERENCE §8: 300, not 20)."""
+    motion = np.asarray(motion, np.float64)
+    rng = rng or np.random.default_rng(0)
+    first, second = rng.integers(len(motion), size=pairs), rng.integers(len(motion), size=pairs)
+    return float(np.linalg.norm(motion[first] - motion[second], axis=-1).mean())
+
+
+def style_recognition(predicted: np.ndarray, labels: np.ndarray, names: list[str]) -> dict:
+    """SRA: top-1 accuracy against the reference's style, overall and per style with counts."""
+    predicted, labels = np.asarray(predicted), np.asarray(labels)
+    per_style = {names[k]: {"top1": float((predicted[labels == k] == k).mean()), "count": int((labels == k).sum())}
+                 for k in sorted(set(labels.tolist()))}
+    return {"top1": float((predicted == labels).mean()), "per_style": per_style}
+
+
+def mean_interval(values) -> tuple[float, float]:
+    """Mean and half-width of the 95% interval over replications: 1.96 · std / sqrt(n)."""
+    values = np.asarray(values, np.float64)
+    return float(values.mean()), float(1.96 * values.std() / np.sqrt(len(values))) if len(values) > 1 else 0.0

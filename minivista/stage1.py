@@ -19,6 +19,7 @@ import torch
 from .config import Scale, artifact_dir, world_dir
 from .data import MotionDataset
 from .dualae import DOWNSAMPLE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
+from .metrics import mpjpe
 from .motion import Normalizer, features_to_joints
 from .probes import linear_probe
 from .training import TrainConfig, Trainer, load_checkpoint
@@ -175,9 +176,14 @@ def load_dualae(path: str | Path) -> DualAE:
 
 @torch.no_grad()
 def evaluate(model: DualAE, data: Stage1Data, split: str = "test", device: str = "cpu") -> dict:
-    """Reconstruction MPJPE from each branch (cm, joints recovered from the features), style probes."""
+    """Reconstruction errors from each branch (cm, joints recovered from the features), style probes.
+
+    mpjpe_*: mean per-joint position error with the pelvis aligned in every frame (Human3.6M's
+    protocol 1, and MoMask's reconstruction MPJPE): the pose's error. path_error_*: the same without
+    alignment, so the root's path, integrated from decoded velocities, and its drift count too.
+    """
     model = model.to(device).eval()
-    errors = {"motion": [], "video": [], "motion_local": [], "video_local": []}
+    errors = {"motion": [], "video": [], "motion_path": [], "video_path": []}
     for clip in data.style[split]:
         frames = len(clip.motion) // DOWNSAMPLE * DOWNSAMPLE
         motion = torch.from_numpy(clip.motion[:frames])[None].to(device)
@@ -186,13 +192,12 @@ def evaluate(model: DualAE, data: Stage1Data, split: str = "test", device: str =
         for branch, latent in (("motion", model.encode_motion(motion)), ("video", model.encode_video(video))):
             decoded = data.normalizer.denormalize(model.decode(latent)[0].cpu().numpy()).astype(np.float64)
             joints = features_to_joints(decoded)
-            errors[branch].append(np.linalg.norm(joints - truth, axis=-1).mean())
-            local = (joints - joints[:, :1]) - (truth - truth[:, :1])
-            errors[f"{branch}_local"].append(np.linalg.norm(local, axis=-1).mean())
+            errors[f"{branch}_path"].append(mpjpe(joints, truth, align_pelvis=False))
+            errors[branch].append(mpjpe(joints, truth))
     probes = token_probes(model, data, split, device)
     return {"mpjpe_motion_cm": 100 * float(np.mean(errors["motion"])), "mpjpe_video_cm": 100 * float(np.mean(errors["video"])),
-            "mpjpe_motion_local_cm": 100 * float(np.mean(errors["motion_local"])),
-            "mpjpe_video_local_cm": 100 * float(np.mean(errors["video_local"])), "clips": len(data.style[split]), **probes}
+            "path_error_motion_cm": 100 * float(np.mean(errors["motion_path"])),
+            "path_error_video_cm": 100 * float(np.mean(errors["video_path"])), "clips": len(data.style[split]), **probes}
 
 
 @torch.no_grad()

@@ -1,0 +1,93 @@
+"""Stage 2 training throughput: samples per second and achieved FLOP/s against this machine's matmul rate.
+
+    python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12]
+
+FLOPs of a step (forward and backward, every matmul, convolution and attention) are counted by
+torch's FlopCounterMode on real batches of the scale; the fp32 matrix-multiply rate is measured in
+the same run on square 2048 matrices. Budget (issue 4): flops_fraction >= 0.4.
+Last line: train_samples_per_s=<x> flops_fraction=<x>
+"""
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from minivista.config import get_scale
+from minivista.stage2 import (STAGE2_PRESETS, TermGuard, collate, make_text_encoder, prepare_data, stage1_model,
+                              stage2_step, style_classifier)
+from minivista.vista import VISTA
+from dataclasses import replace
+
+
+def matmul_rate(device: str, size: int = 2048, repeats: int = 10) -> float:
+    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
+    best = 0.0
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        best = max(best, repeats * 2 * size ** 3 / (time.perf_counter() - start))
+    return best
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scale", default="small")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--steps", type=int, default=12)
+    args = parser.parse_args()
+    scale = get_scale(args.scale, 0)
+    config = STAGE2_PRESETS[scale.name]
+    print(scale.describe())
+    dualae, features = stage1_model(scale, args.device)
+    data = prepare_data(scale, dualae, make_text_encoder(config.text_encoder), features)
+    vista_config = replace(config.vista, text_dim=data.content["train"][0].text.shape[1])
+    model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std).to(args.device).train()
+    classifier, _ = style_classifier(scale, data, config.classifier, args.device)
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    rng = np.random.default_rng(0)
+
+    def batches():
+        pick = lambda clips, n: [clips[int(i)] for i in rng.integers(len(clips), size=n)]  # noqa: E731
+        return {"content": collate(pick(data.content["train"], config.content_batch), rng, args.device),
+                "style": collate(pick(data.style["train"], config.style_batch), rng, args.device),
+                "reference": collate(pick(data.style["train"], config.content_batch), rng, args.device)}
+
+    def step(batch, run_cycle):
+        losses = stage2_step(model, config, batch, classifier, TermGuard(), run_cycle)
+        optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        optimizer.step()
+
+    fixed = [batches() for _ in range(args.steps)]
+    flops = []
+    for index in range(2):                       # one step without and one with the cycle pass
+        counter = FlopCounterMode(display=False)
+        with counter:
+            step(fixed[index], run_cycle=index == 1)
+        flops.append(counter.get_total_flops())
+    step_flops = float(np.mean(flops))           # the cycle pass runs with probability 0.5
+    rate = matmul_rate(args.device)
+    start = time.perf_counter()
+    for index, batch in enumerate(fixed):
+        step(batch, run_cycle=index % 2 == 1)
+    if args.device.startswith("cuda"):
+        torch.cuda.synchronize()
+    seconds = (time.perf_counter() - start) / len(fixed)
+    samples = config.content_batch + config.style_batch
+    achieved = step_flops / seconds
+    print(f"step: {seconds * 1000:.0f} ms, {step_flops / 1e9:.1f} GFLOP (no cycle {flops[0] / 1e9:.1f}, "
+          f"with cycle {flops[1] / 1e9:.1f}), {torch.get_num_threads()} threads")
+    print(f"fp32 matmul rate: {rate / 1e9:.1f} GFLOP/s; achieved: {achieved / 1e9:.1f} GFLOP/s")
+    print(f"Stage 2 at {scale.name}: {config.train.steps} steps would take {config.train.steps * seconds / 60:.1f} min "
+          f"(budget 20 min)")
+    print(f"train_samples_per_s={samples / seconds:.2f} flops_fraction={achieved / rate:.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,228 @@
+"""Evaluating a trained VISTA: the Table 1 and Table 2 analogues on the synthetic world.
+
+Three settings (REFERENCE §6, the paper's Experiments), each prompting the model and scoring with
+the frozen evaluators of `evaluators.py`, never with Stage 2's training classifier:
+
+    styled    style-set test captions, each with the video of *another* held-out clip of its style:
+              SRA (the reference's style) and FID against the style set's test motions
+    transfer  the transfer set's held-out content captions with a reference video of a style: SRA,
+              R-Precision, and against the world's paired ground truth (the same content performed
+              in that style): transfer FID and MPJPE; foot skating
+    base      content-set test captions with no style: FID against the content set, R-Precision
+
+Every setting is sampled `replications` times with different seeds; a figure is the mean and the
+half-width of its 95% interval. The evaluators report their own accuracy on held-out ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from .config import Scale, artifact_dir, world_dir
+from .data import transfer_pairs
+from .evaluators import (EvaluatorConfig, classify_styles, embed_motions, load_evaluator, save_evaluator,
+                         train_style_evaluator, train_text_motion, version_key)
+from .guidance import Guidance
+from .metrics import diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, r_precision, style_recognition
+from .sampling import StyleReference, features_to_motion, generate_features
+from .stage2 import Stage2Data
+from .text import TextEncoder
+from .video_features import backbone_key, feature_path, frozen_backbone, load_features
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    styled_count: int = 96             # styled prompts per replication
+    transfer_count: int = 96           # transfer pairs per replication
+    base_count: int = 96               # content prompts per replication
+    replications: int = 3              # sampling seeds per figure
+    group: int = 32                    # R-Precision group size
+    evaluator: EvaluatorConfig = EvaluatorConfig()
+
+
+EVALUATION_PRESETS = {
+    "ci": EvaluationConfig(styled_count=32, transfer_count=32, base_count=32, replications=1, group=8,
+                           evaluator=EvaluatorConfig(steps=150, batch=32)),
+    "small": EvaluationConfig(),
+}
+
+
+@dataclass
+class Evaluators:
+    text_motion: object
+    style: object
+    report: dict
+
+
+# ---------------------------------------------------------------------------------------------
+# The evaluators, trained once on ground truth
+# ---------------------------------------------------------------------------------------------
+
+def evaluators_for(scale: Scale, data: Stage2Data, config: EvaluatorConfig, device: str = "cpu") -> Evaluators:
+    """Train (or load the cached) evaluators; report their own held-out accuracy."""
+    config = EvaluatorConfig(**{**asdict(config), "text_dim": data.content["train"][0].text.shape[1],
+                                "num_styles": len(data.styles)})
+    folder = artifact_dir(scale) / "evaluators"
+    content, style = data.content, data.style
+    text_path = folder / f"text_motion-{version_key('text_motion', config, [c.id for c in content['train']], scale.seed)}.pt"
+    style_path = folder / f"style-{version_key('style', config, [c.id for c in style['train']], scale.seed)}.pt"
+    if text_path.exists():
+        text_motion, text_report = load_evaluator(text_path, "text_motion")
+    else:
+        text_motion = train_text_motion([c.motion for c in content["train"]], [c.text for c in content["train"]], config,
+                                        scale.seed, device)
+        test = content["test"]
+        text_embedding = text_motion.embed_text(torch.from_numpy(np.stack([c.text[0] for c in test])).to(device)).cpu().numpy()
+        motion_embedding = embed_motions(text_motion, [c.motion for c in test], device=device)
+        text_report = {"ground_truth_r_precision": r_precision(text_embedding, motion_embedding, min(len(test), 32)).tolist(),
+                       "clips": len(test)}
+        save_evaluator(text_path, text_motion, "text_motion", text_report)
+    if style_path.exists():
+        style_model, style_report = load_evaluator(style_path, "style")
+    else:
+        style_model = train_style_evaluator([c.motion for c in style["train"]], [c.style for c in style["train"]], config,
+                                            scale.seed, device)
+        predicted = classify_styles(style_model, [c.motion for c in style["test"]], device=device)
+        sra = style_recognition(predicted, np.array([c.style for c in style["test"]]), data.styles)
+        style_report = {"ground_truth_sra": sra["top1"], "per_style": sra["per_style"], "clips": len(style["test"])}
+        save_evaluator(style_path, style_model, "style", style_report)
+    return Evaluators(text_motion.to(device), style_model.to(device), {"text_motion": text_report, "style": style_report})
+
+
+# ---------------------------------------------------------------------------------------------
+# Prompts of each setting
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class Setting:
+    texts: list[str]
+    references: list[StyleReference | None]
+    frames: list[int]
+    style_labels: np.ndarray | None        # the reference's style per prompt (None: no style)
+    real_motions: list[np.ndarray]         # normalised features of the ground truth to compare with
+    truth_joints: list[np.ndarray] | None  # paired true motion (transfer only)
+
+
+def clip_frames(length: int) -> int:
+    return min(length // 4 * 4, 196)
+
+
+def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> dict[str, Setting]:
+    backbone, _ = frozen_backbone(scale)
+    key = backbone_key(backbone, scale)
+    features = load_features(feature_path(scale, key), key)
+    by_style: dict[int, list] = {}
+    for clip in data.style["test"]:
+        by_style.setdefault(clip.style, []).append(clip)
+
+    def reference(style_index: int, avoid: str | None, k: int) -> StyleReference:
+        candidates = [c for c in by_style[style_index] if c.id != avoid] or by_style[style_index]
+        clip = candidates[k % len(candidates)]
+        return StyleReference(data.styles[style_index], clip.id, features[clip.id])
+
+    styled_clips = data.style["test"][: config.styled_count]
+    styled = Setting([c.captions[0] for c in styled_clips], [reference(c.style, c.id, k) for k, c in enumerate(styled_clips)],
+                     [clip_frames(len(c.motion)) for c in styled_clips], np.array([c.style for c in styled_clips]),
+                     [c.motion for c in data.style["test"]], None)
+    # The transfer set is never trained on, so every split of it is held out.
+    pairs = []
+    for split in ("test", "val", "train"):
+        transfer_set, split_pairs = transfer_pairs(world_dir(scale) / "transfer", split, tuple(data.styles))
+        pairs += split_pairs
+    pairs = [p for p in pairs if data.styles.index(p[1].style) in by_style]
+    chosen = np.random.default_rng(scale.seed).choice(len(pairs), min(config.transfer_count, len(pairs)), replace=False)
+    pairs = [pairs[k] for k in sorted(chosen)]  # a seeded sample: the list is ordered source by source
+    transfer = Setting([source.captions[0].text for source, _ in pairs],
+                       [reference(data.styles.index(truth.style), None, k) for k, (_, truth) in enumerate(pairs)],
+                       [clip_frames(len(truth.features)) for _, truth in pairs],
+                       np.array([data.styles.index(truth.style) for _, truth in pairs]),
+                       [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs],
+                       [transfer_set.joints(truth.id) for _, truth in pairs])
+    base_clips = data.content["test"][: config.base_count]
+    base = Setting([c.captions[0] for c in base_clips], [None] * len(base_clips), [clip_frames(len(c.motion)) for c in base_clips],
+                   None, [c.motion for c in data.content["test"]], None)
+    return {"styled": styled, "transfer": transfer, "base": base}
+
+
+# ---------------------------------------------------------------------------------------------
+# Scoring
+# ---------------------------------------------------------------------------------------------
+
+def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
+          group: int, seed: int) -> dict:
+    """Every metric that applies to one sampled setting (R-Precision needs at least `group` prompts)."""
+    motions = [g.numpy() for g in generated]
+    embeddings = embed_motions(evaluators.text_motion, motions)
+    real = embed_motions(evaluators.text_motion, setting.real_motions)
+    text = evaluators.text_motion.embed_text(text_encoder.encode(setting.texts)).numpy()
+    rng = np.random.default_rng(seed)
+    out = {"fid": fid(embeddings, real), "diversity": diversity(embeddings, rng=rng), "mm_dist": mm_distance(text, embeddings)}
+    if len(motions) >= group:
+        out["r_precision"] = r_precision(text, embeddings, group, rng=rng).tolist()
+    if setting.style_labels is not None:
+        out["sra"] = style_recognition(classify_styles(evaluators.style, motions), setting.style_labels, data.styles)
+    joints = [features_to_motion(g, data.normalizer) for g in generated]
+    out["skating"] = float(np.mean([foot_skating_ratio(j) for j in joints]))
+    if setting.truth_joints is not None:
+        out["mpjpe_cm"] = 100 * float(np.mean([mpjpe(j, t) for j, t in zip(joints, setting.truth_joints)]))
+    return out
+
+
+def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
+                        group: int) -> dict:
+    """The same metrics on held-out ground truth: the floor every model is read against."""
+    style_test = data.style["test"]
+    styled = [torch.from_numpy(c.motion) for c in style_test[: len(settings["styled"].texts)]]
+    texts = {"styled": settings["styled"].texts, "transfer": settings["transfer"].texts, "base": settings["base"].texts}
+    real = {"styled": styled, "transfer": [torch.from_numpy(m) for m in settings["transfer"].real_motions],
+            "base": [torch.from_numpy(c.motion) for c in data.content["test"][: len(texts["base"])]]}
+    results = {}
+    for name, setting in settings.items():
+        results[name] = summarise([score(real[name], setting, evaluators, text_encoder, data, group, seed=0)])
+    return results
+
+
+def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
+                   data: Stage2Data, config: EvaluationConfig, seed: int = 0, which=("styled", "transfer", "base"),
+                   replications: int | None = None) -> dict:
+    """{setting: {metric: (mean, half-width)}} over replications; base runs without style whatever the guidance."""
+    replications = replications or config.replications
+    runs: dict[str, list[dict]] = {name: [] for name in which}
+    for replication in range(replications):
+        for name in which:
+            setting = settings[name]
+            used = Guidance("2way", guidance.s_text) if name == "base" and guidance.mode.startswith("3way") else guidance
+            generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, used,
+                                          seed + 1000 * replication)
+            runs[name].append(score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication))
+    return {name: summarise(values) for name, values in runs.items()}
+
+
+def summarise(runs: list[dict]) -> dict:
+    """Mean and 95% half-width of each scalar metric over replications (R-Precision per k)."""
+    out = {}
+    for metric in runs[0]:
+        if metric == "sra":
+            out["sra"] = mean_interval([r["sra"]["top1"] for r in runs])
+            out["sra_per_style"] = runs[0]["sra"]["per_style"]
+        elif metric == "r_precision":
+            out["r_precision"] = [mean_interval([r["r_precision"][k] for r in runs]) for k in range(3)]
+        else:
+            out[metric] = mean_interval([r[metric] for r in runs])
+    return out
+
+
+def table1_row(result: dict) -> dict:
+    """The issue's Table 1 keys from an evaluation (means; None where a setting was not run)."""
+    def get(setting, metric, k=None):
+        value = result.get(setting, {}).get(metric)
+        if value is None:
+            return None
+        return value[k][0] if k is not None else value[0]
+    return {"styled_sra": get("styled", "sra"), "styled_fid": get("styled", "fid"),
+            "transfer_sra": get("transfer", "sra"), "transfer_rp3": get("transfer", "r_precision", 2),
+            "transfer_fid": get("transfer", "fid"), "transfer_mpjpe_cm": get("transfer", "mpjpe_cm"),
+            "base_fid": get("base", "fid"), "base_rp3": get("base", "r_precision", 2)}

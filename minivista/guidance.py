@@ -1,0 +1,72 @@
+"""Classifier-free guidance with separate text and style conditions (REFERENCE §4).
+
+Every diffusion step evaluates ε under a few conditions (branches) and blends them; ε(t, s) has
+text t and style s, and 0 in a slot means the null condition (zero text vector, zero style token):
+
+    2-way             ε = ε(0,0) + s · (ε(t,s) − ε(0,0))
+    3-way (additive)  ε = ε(0,0) + s_text · (ε(t,0) − ε(0,0)) + s_style · (ε(0,s) − ε(0,0))
+    3-way style-first ε = ε(0,0) + s_style · (ε(0,s) − ε(0,0)) + s_text · (ε(t,s) − ε(0,s))
+
+Additive 3-way gives the user two independent dials: text pulls content, style pulls style.
+All branches see the same x_t (one chain, so the same noise in every branch), and are evaluated as
+one batched forward: a (branches · N) batch costs about one pass, not `branches` passes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+TEXT_AND_STYLE, NULL, TEXT_ONLY, STYLE_ONLY = (True, True), (False, False), (True, False), (False, True)
+BRANCHES = {
+    "none": (TEXT_AND_STYLE,),
+    "2way": (TEXT_AND_STYLE, NULL),
+    "3way": (TEXT_ONLY, STYLE_ONLY, NULL),
+    "3way-style-first": (STYLE_ONLY, TEXT_AND_STYLE, NULL),
+}
+
+
+@dataclass(frozen=True)
+class Guidance:
+    mode: str = "2way"                 # "none", "2way", "3way" (additive) or "3way-style-first"
+    s_text: float = 4.5                # the text scale (2-way: its single scale s)
+    s_style: float = 2.0               # the style scale (3-way only)
+
+    def __post_init__(self):
+        if self.mode not in BRANCHES:
+            raise ValueError(f"unknown guidance {self.mode!r}; choose one of {sorted(BRANCHES)}")
+
+    @property
+    def branches(self) -> tuple:
+        return BRANCHES[self.mode]
+
+
+def combine(guidance: Guidance, epsilon: dict) -> torch.Tensor:
+    """Blend the branches' ε (a dict keyed by (text on, style on)) by the guidance formula."""
+    e = epsilon
+    if guidance.mode == "none":
+        return e[TEXT_AND_STYLE]
+    if guidance.mode == "2way":
+        return e[NULL] + guidance.s_text * (e[TEXT_AND_STYLE] - e[NULL])
+    if guidance.mode == "3way":
+        return e[NULL] + guidance.s_text * (e[TEXT_ONLY] - e[NULL]) + guidance.s_style * (e[STYLE_ONLY] - e[NULL])
+    return (e[NULL] + guidance.s_style * (e[STYLE_ONLY] - e[NULL])
+            + guidance.s_text * (e[TEXT_AND_STYLE] - e[STYLE_ONLY]))
+
+
+def guided_epsilon(net, guidance: Guidance, x_t, t, contexts: dict, style_token, batched: bool = True):
+    """Guided ε̂ (N, C) at x_t (N, C), t (N,); contexts[branch] (N, Z); style_token (N, S) or None."""
+    branches = guidance.branches
+    null_style = torch.zeros_like(style_token) if style_token is not None else None
+
+    def style_for(branch):
+        return style_token if branch[1] else null_style
+    if batched:
+        count = len(branches)
+        epsilon = net(x_t.repeat(count, 1), t.repeat(count), torch.cat([contexts[b] for b in branches]),
+                      torch.cat([style_for(b) for b in branches]) if style_token is not None else None)
+        per_branch = dict(zip(branches, epsilon.chunk(count)))
+    else:
+        per_branch = {b: net(x_t, t, contexts[b], style_for(b)) for b in branches}
+    return combine(guidance, per_branch)

@@ -1,0 +1,172 @@
+"""The masked autoregressive transformer (MAR / MARDM): context vectors for masked latent tokens.
+
+Training: a random fraction r = cos(π/2 · u), u ~ U(0, 1), of a clip's tokens is masked (at least
+one); of those, 10% are replaced by random latents, 88% by a learned mask latent and 2% kept as
+they are (REFERENCE §3). The transformer reads the corrupted sequence with bidirectional attention
+(padding keys masked out), text entering every block through adaLN-Zero (never as a token), and
+returns a context vector z per position; the DiffMLP's loss is taken where tokens were masked.
+
+Sampling: start fully masked and reveal tokens in a random order over `iterations` steps, leaving
+round(cos(π/2 · k / iterations) · L) masked after step k. Two policies:
+    "mar"    sample only the tokens revealed at this step (MAR; the default: the others would be
+             thrown away, so this is the same procedure at a fraction of the DiffMLP cost)
+    "mardm"  sample every still-masked token, keep the revealed ones (MARDM's code)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+from einops import rearrange
+from torch import nn
+
+from .adaln import modulate, zero_linear
+
+RANDOM_FRACTION, MASK_FRACTION = 0.10, 0.88  # of masked tokens; the remaining 2% are kept
+
+
+@dataclass(frozen=True)
+class MARConfig:
+    token_dim: int = 128               # C, the DualAE latent per token
+    width: int = 256                   # transformer width, also the context vectors' width
+    depth: int = 2                     # transformer blocks
+    heads: int = 4                     # attention heads
+    mlp_ratio: float = 4.0             # MLP hidden width / width
+    condition_dim: int = 384           # the text embedding (MiniLM 384, CLIP 512)
+    style_dim: int = 0                 # > 0 only for early fusion: the style token also enters adaLN
+    max_tokens: int = 64               # longest sequence (positions are sinusoidal, so only a check)
+
+
+def sinusoidal_positions(length: int, width: int, device=None) -> torch.Tensor:
+    position = torch.arange(length, device=device, dtype=torch.float32)[:, None]
+    rates = torch.exp(-math.log(10000) * torch.arange(0, width, 2, device=device, dtype=torch.float32) / width)
+    table = torch.zeros(length, width, device=device)
+    table[:, 0::2] = torch.sin(position * rates)
+    table[:, 1::2] = torch.cos(position * rates)
+    return table                                                             # (L, W)
+
+
+class AdaLNTransformerBlock(nn.Module):
+    """DiT block: x + gate · Attn(modulate(LN(x))), x + gate · MLP(modulate(LN(x))), all from the condition."""
+
+    def __init__(self, c: MARConfig):
+        super().__init__()
+        self.heads = c.heads
+        self.norm_attention = nn.LayerNorm(c.width, elementwise_affine=False, eps=1e-6)
+        self.qkv = nn.Linear(c.width, 3 * c.width)
+        self.attention_out = nn.Linear(c.width, c.width)
+        self.norm_mlp = nn.LayerNorm(c.width, elementwise_affine=False, eps=1e-6)
+        hidden = int(c.width * c.mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(c.width, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, c.width))
+        self.modulation = nn.Sequential(nn.SiLU(), zero_linear(c.width, 6 * c.width))
+
+    def forward(self, x, condition, attend):                                # (B, L, W), (B, W), (B, L) bool
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.modulation(condition)[:, None].chunk(6, dim=-1)
+        q, k, v = rearrange(self.qkv(modulate(self.norm_attention(x), shift_a, scale_a)),
+                            "b l (three h d) -> three b h l d", three=3, h=self.heads)
+        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=attend[:, None, None, :])
+        x = x + gate_a * self.attention_out(rearrange(attended, "b h l d -> b l (h d)"))
+        return x + gate_m * self.mlp(modulate(self.norm_mlp(x), shift_m, scale_m))
+
+
+class MARTransformer(nn.Module):
+    def __init__(self, config: MARConfig | None = None):
+        super().__init__()
+        self.config = c = config or MARConfig()
+        self.mask_latent = nn.Parameter(torch.zeros(c.token_dim))
+        nn.init.normal_(self.mask_latent, std=0.02)
+        self.input = nn.Linear(c.token_dim, c.width)
+        self.condition = nn.Linear(c.condition_dim, c.width)
+        self.style_condition = nn.Linear(c.style_dim, c.width) if c.style_dim else None
+        self.blocks = nn.ModuleList(AdaLNTransformerBlock(c) for _ in range(c.depth))
+        self.norm = nn.LayerNorm(c.width, eps=1e-6)
+
+    def forward(self, tokens, valid, text, style_token=None):  # (B, L, C), (B, L) bool, (B, Dt), (B, S)
+        """Context vectors (B, L, W). `tokens` already carry the mask (see `corrupt`)."""
+        batch, length, _ = tokens.shape
+        if length > self.config.max_tokens:
+            raise ValueError(f"{length} tokens exceed max_tokens={self.config.max_tokens}")
+        if text.shape != (batch, self.config.condition_dim):
+            raise ValueError(f"text must be (B, {self.config.condition_dim}), got {tuple(text.shape)}")
+        condition = self.condition(text)                                     # (B, W)
+        if self.style_condition is not None:
+            if style_token is None:
+                raise ValueError("this transformer routes style early: pass a style token (zeros for null)")
+            condition = condition + self.style_condition(style_token)
+        x = self.input(tokens) + sinusoidal_positions(length, self.config.width, tokens.device)
+        attend = valid | ~valid.any(dim=1, keepdim=True)  # an all-padding row would attend to nothing: NaN
+        for block in self.blocks:
+            x = block(x, condition, attend)
+        return self.norm(x)                                                  # (B, L, W)
+
+
+# ---------------------------------------------------------------------------------------------
+# Training mask policy
+# ---------------------------------------------------------------------------------------------
+
+def training_mask(valid: torch.Tensor, generator=None) -> torch.Tensor:
+    """(B, L) bool of masked positions: ratio cos(π/2 · u) of each clip's valid tokens, at least one."""
+    batch, length = valid.shape
+    lengths = valid.sum(1)
+    u = torch.rand(batch, generator=generator, device=valid.device)
+    counts = torch.ceil(torch.cos(math.pi / 2 * u) * lengths).long().clamp(min=1)
+    scores = torch.rand(batch, length, generator=generator, device=valid.device).masked_fill(~valid, 2.0)
+    ranks = scores.argsort(dim=1).argsort(dim=1)  # random order of the valid positions, padding last
+    return (ranks < counts[:, None]) & valid
+
+
+def corrupt(tokens, masked, mask_latent, generator=None):
+    """Masked tokens: 10% random latents, 88% the mask latent, 2% unchanged. Returns (tokens, kind)."""
+    draw = torch.rand(masked.shape, generator=generator, device=tokens.device)
+    random = masked & (draw < RANDOM_FRACTION)
+    mask = masked & (draw >= RANDOM_FRACTION) & (draw < RANDOM_FRACTION + MASK_FRACTION)
+    noise = torch.randn(tokens.shape, generator=generator, device=tokens.device)
+    out = torch.where(random[..., None], noise, tokens)
+    out = torch.where(mask[..., None], mask_latent.to(tokens.dtype).expand_as(tokens), out)
+    return out, {"random": random, "mask": mask, "kept": masked & ~random & ~mask}
+
+
+# ---------------------------------------------------------------------------------------------
+# Iterative unmasking
+# ---------------------------------------------------------------------------------------------
+
+def masked_after(length: int, iterations: int) -> list[int]:
+    """Tokens still masked after each of the iterations: round(cos(π/2 · k / n) · L), k = 1..n, ending at 0."""
+    counts = [round(math.cos(math.pi / 2 * k / iterations) * length) for k in range(1, iterations + 1)]
+    counts[-1] = 0
+    return counts
+
+
+def iterative_unmask(sample_tokens: Callable, valid: torch.Tensor, token_dim: int, iterations: int = 18,
+                     policy: str = "mar", generator=None) -> torch.Tensor:
+    """Fill every valid position of a (B, L) sequence with a sampled token.
+
+    sample_tokens(tokens (B, L, C), masked (B, L), wanted (B, L)) -> (B, L, C), the sampled tokens at
+    `wanted` positions (others ignored); `tokens` are zero wherever `masked` (the callback puts
+    the mask latent there).
+    """
+    if policy not in ("mar", "mardm"):
+        raise ValueError(f"policy must be 'mar' or 'mardm', got {policy!r}")
+    batch, length = valid.shape
+    device = valid.device
+    tokens = torch.zeros(batch, length, token_dim, device=device)
+    masked = valid.clone()
+    scores = torch.rand(batch, length, generator=generator, device=device).masked_fill(~valid, 2.0)
+    reveal_rank = scores.argsort(dim=1).argsort(dim=1)   # the order tokens are revealed in
+    lengths = valid.sum(1).tolist()
+    schedule = torch.tensor([masked_after(n, iterations) for n in lengths], device=device)  # (B, iterations)
+    for k in range(iterations):
+        # positions revealed at this step: rank within [L - masked_before, L - masked_after)
+        revealed_by_now = (torch.tensor(lengths, device=device) - schedule[:, k])[:, None]
+        newly = masked & (reveal_rank < revealed_by_now)
+        if not newly.any():
+            continue
+        wanted = newly if policy == "mar" else masked
+        sampled = sample_tokens(tokens, masked, wanted)
+        tokens = torch.where(newly[..., None], sampled, tokens)
+        masked = masked & ~newly
+    return tokens

@@ -1,0 +1,133 @@
+"""Sampling for users: prompts and a style reference in, joint positions (and an animation) out.
+
+A style reference is either a style's name (a held-out clip of that style from the style set's
+test split, through its cached ViViT features) or a video: our renderer's `.npz` (both views) or a
+`.npy` of frames (T, H, W, 3) uint8 (one view, used for both of the model's view slots) or
+(2, T, H, W, 3). The frames must be the size the frozen ViViT was built for.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Scale, world_dir
+from .data import MAX_FRAMES, MIN_FRAMES, MotionDataset
+from .dualae import DOWNSAMPLE
+from .guidance import Guidance
+from .motion import features_to_joints
+from .render import load_video
+from .text import TextEncoder
+from .video_features import backbone_key, clip_features, feature_path, frozen_backbone, load_features
+from .vista import VISTA
+from .vivit import PRESETS
+
+
+@dataclass
+class StyleReference:
+    name: str                          # the style's name, or the video file's
+    clip_id: str | None                # the style-set clip it came from, if any
+    video_features: np.ndarray         # (2, S, D) frozen ViViT steps
+
+
+def reference_clips(world: Path, split: str = "test") -> dict[str, list[str]]:
+    """Style name -> ids of the style set's clips of that split (read as real 100STYLE data is)."""
+    styles = tuple(json.loads((Path(world) / "world.json").read_text())["styles"])
+    out: dict[str, list[str]] = {}
+    for clip in MotionDataset(Path(world) / "style", split, known_styles=styles):
+        out.setdefault(clip.style, []).append(clip.id)
+    return out
+
+
+def pick_reference(name: str, clips: dict[str, list[str]], index: int = 0) -> str:
+    if name not in clips:
+        raise ValueError(f"unknown style {name!r}; known styles: {', '.join(sorted(clips))}")
+    return clips[name][index % len(clips[name])]
+
+
+def style_by_name(name: str, scale: Scale, index: int = 0, device: str = "cpu") -> StyleReference:
+    """The index-th held-out clip of a style, through the cached features of the frozen ViViT."""
+    clip_id = pick_reference(name, reference_clips(world_dir(scale)), index)
+    backbone, _ = frozen_backbone(scale, device)
+    key = backbone_key(backbone, scale)
+    features = load_features(feature_path(scale, key), key)
+    return StyleReference(name, clip_id, features[clip_id])
+
+
+def read_style_video(path: str | Path) -> np.ndarray:
+    """(2, T, H, W, 3) uint8 views from our renderer's .npz or a .npy of frames."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"style video {path} not found")
+    if path.suffix == ".npz":
+        return load_video(path.parent, path.stem)
+    if path.suffix != ".npy":
+        raise ValueError(f"style video {path}: give our renderer's .npz or a .npy of uint8 frames (T, H, W, 3)")
+    frames = np.load(path)
+    if frames.ndim == 4:
+        frames = np.stack([frames, frames])  # one view stands in for both: expect a weaker style signal
+    if frames.ndim != 5 or frames.shape[0] != 2 or frames.shape[-1] != 3:
+        raise ValueError(f"style video {path} has shape {frames.shape}; expected (T, H, W, 3) or (2, T, H, W, 3)")
+    return frames
+
+
+def style_from_video(path: str | Path, scale: Scale, device: str = "cpu") -> StyleReference:
+    frames = read_style_video(path)
+    size = PRESETS[scale.video.backbone].image_size
+    if frames.shape[2:4] != (size, size):
+        raise ValueError(f"style video {path} has {frames.shape[2]}x{frames.shape[3]} frames; the frozen ViViT reads "
+                         f"{size}x{size}: render it with our renderer or resize it first")
+    if frames.dtype != np.uint8:
+        raise ValueError(f"style video {path} has dtype {frames.dtype}; expected uint8 RGB frames")
+    backbone, _ = frozen_backbone(scale, device)
+    return StyleReference(Path(path).stem, None, clip_features(backbone, frames, scale.video.feature_batch, device))
+
+
+def check_request(texts: list[str], frames: list[int]) -> list[int]:
+    """Validate prompts and lengths; lengths in frames -> tokens."""
+    if not texts or any(not t or not t.strip() for t in texts):
+        raise ValueError("every prompt must be a non-empty text (the empty prompt is the null condition, "
+                         "used inside guidance only)")
+    for n in frames:
+        if not MIN_FRAMES <= n < MAX_FRAMES or n % DOWNSAMPLE:
+            raise ValueError(f"length {n} frames is out of range: give a multiple of {DOWNSAMPLE} in "
+                             f"{MIN_FRAMES}..{MAX_FRAMES - DOWNSAMPLE} (20 fps)")
+    return [n // DOWNSAMPLE for n in frames]
+
+
+@torch.no_grad()
+def generate_features(model: VISTA, text_encoder: TextEncoder, texts: list[str], references: list[StyleReference | None],
+                      frames: list[int], guidance: Guidance, seed: int, temperature: float = 1.0,
+                      device: str = "cpu") -> list[torch.Tensor]:
+    """Normalised motion features (4L, 67) per prompt; a None reference means no style (the null token)."""
+    lengths = check_request(texts, frames)
+    if not len(texts) == len(references) == len(frames):
+        raise ValueError("give one style reference (or None) and one length per prompt")
+    model = model.to(device).eval()
+    text = text_encoder.encode(texts).to(device)
+    tokens = []
+    for reference in references:
+        if reference is None:
+            tokens.append(torch.zeros(model.config.style_dim, device=device))
+        else:
+            video = torch.from_numpy(reference.video_features)[None].to(device)
+            tokens.append(model.style_token(model.pooled_video(video))[0])
+    generator = torch.Generator(device).manual_seed(seed)
+    return [m.cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
+
+
+def features_to_motion(features: torch.Tensor, normalizer) -> np.ndarray:
+    """Normalised (T, 67) features -> (T, 22, 3) joints in metres."""
+    return features_to_joints(normalizer.denormalize(features.numpy()).astype(np.float64))
+
+
+def generate_joints(model: VISTA, text_encoder: TextEncoder, texts: list[str], references: list[StyleReference | None],
+                    frames: list[int], guidance: Guidance, seed: int, normalizer, temperature: float = 1.0,
+                    device: str = "cpu") -> list[np.ndarray]:
+    """(4L, 22, 3) joints in metres per prompt; a None reference means no style (the null token)."""
+    features = generate_features(model, text_encoder, texts, references, frames, guidance, seed, temperature, device)
+    return [features_to_motion(f, normalizer) for f in features]

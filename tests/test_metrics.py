@@ -1,0 +1,48 @@
+"""Evaluation metrics on cases with known answers."""
+
+import numpy as np
+import pytest
+
+from minivista.metrics import diversity, fid, mean_interval, mm_distance, r_precision, style_recognition
+
+
+def test_fid_of_identical_sets_is_zero_and_of_shifted_gaussians_is_known():
+    rng = np.random.default_rng(0)
+    real = rng.standard_normal((4000, 6))
+    assert abs(fid(real, real)) < 1e-8
+    assert abs(fid(real + np.array([3.0, 0, 0, 0, 0, 0]), real) - 9.0) < 1e-6   # a mean shift only
+    # diagonal covariances: Tr(S_g + S_r - 2 sqrt(S_g S_r)) = sum (σ_g - σ_r)²
+    scaled = real * np.array([2.0, 1, 1, 1, 1, 1])
+    expected = (real[:, 0].std(ddof=1) * 2 - real[:, 0].std(ddof=1)) ** 2
+    assert abs(fid(scaled, real) - expected) < 0.02
+    with pytest.raises(ValueError, match="same D"):
+        fid(real, real[:, :3])
+
+
+def test_r_precision_is_perfect_for_matched_pairs_and_chance_when_shuffled():
+    rng = np.random.default_rng(0)
+    text = rng.standard_normal((3200, 8))
+    motion = text + 0.01 * rng.standard_normal(text.shape)
+    assert np.allclose(r_precision(text, motion), [1, 1, 1])
+    shuffled = r_precision(text, motion[rng.permutation(len(motion))])
+    assert np.allclose(shuffled, [1 / 32, 2 / 32, 3 / 32], atol=0.012)
+    assert np.all(np.diff(shuffled) > 0)
+    with pytest.raises(ValueError, match="at least 32"):
+        r_precision(text[:10], motion[:10])
+
+
+def test_mm_distance_diversity_and_sra():
+    text = np.zeros((5, 2))
+    motion = np.tile([3.0, 4.0], (5, 1))
+    assert mm_distance(text, motion) == 5.0
+    assert diversity(motion) == 0.0
+    assert abs(diversity(np.array([[0.0, 0.0], [1.0, 0.0]]), pairs=20000) - 0.5) < 0.02
+    sra = style_recognition(np.array([0, 1, 1, 2]), np.array([0, 1, 2, 2]), ["a", "b", "c"])
+    assert sra["top1"] == 0.75
+    assert sra["per_style"]["c"] == {"top1": 0.5, "count": 2}
+
+
+def test_mean_interval():
+    mean, half = mean_interval([1.0, 2.0, 3.0, 4.0])
+    assert mean == 2.5 and abs(half - 1.96 * np.std([1, 2, 3, 4]) / 2) < 1e-12
+    assert mean_interval([7.0]) == (7.0, 0.0)

@@ -1,0 +1,53 @@
+"""`evaluate` and `reproduce` end to end at the CI scale, in an artifacts folder of their own.
+
+This is the slowest test (a few minutes): it builds the CI world, renders it, makes the frozen
+backbone, trains Stage 1 twice and Stage 2 five times at the CI scale, trains the evaluators and
+fills both tables. What it checks is the shape and sanity of the results, not their values.
+"""
+
+import json
+
+import pytest
+
+from minivista.__main__ import main
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("artifacts")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MINIVISTA_ARTIFACTS", str(folder))
+        patch.setenv("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+        yield folder
+
+
+def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
+    out = tmp_path / "results"
+    main(["reproduce", "--scale", "ci", "--out", str(out)])
+    results = json.loads((out / "results.json").read_text())
+    keys = {"styled_sra", "styled_fid", "transfer_sra", "transfer_rp3", "transfer_fid", "transfer_mpjpe_cm", "base_fid", "base_rp3"}
+    rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: no cycle", "ablation: mean pooling", "ablation: early fusion",
+            "ablation: no schedule"}
+    assert set(results["table1"]) == rows
+    for name, row in results["table1"].items():
+        assert set(row) == keys
+        for key in ("styled_sra", "transfer_sra"):
+            assert 0 <= row[key] <= 1, (name, key)
+        assert row["styled_fid"] >= 0 and (row["base_fid"] is None or row["base_fid"] >= 0)
+    assert [row["s_style"] for row in results["table2"]] == [1, 2, 3, 4, 5]
+    assert set(results["table2"][0]) == {"s_style", "styled_sra", "styled_rp3", "styled_fid", "transfer_sra", "transfer_rp3", "skating"}
+    assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
+    assert (out / "results.md").read_text().startswith("# minivista reproduction")
+    assert (out / "table2_sweep.png").stat().st_size > 1000
+    assert 0 <= results["evaluators"]["style"]["ground_truth_sra"] <= 1
+
+    evaluated = tmp_path / "evaluate.json"
+    main(["evaluate", "--scale", "ci", "--cfg", "2way", "--out", str(evaluated)])
+    single = json.loads(evaluated.read_text())
+    assert {"styled/sra", "styled/fid", "transfer/mpjpe_cm", "base/fid", "base/r_precision"} <= set(single)
+    assert len(single["styled/fid"]) == 2          # mean and 95% half-width
+
+
+def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
+    with pytest.raises(FileNotFoundError, match="python -m minivista train"):
+        main(["evaluate", "--scale", "ci", "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "r.json")])

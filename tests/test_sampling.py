@@ -1,0 +1,108 @@
+"""The user-facing sampling path: clear errors for bad requests, style references, the CLI's checks."""
+
+import numpy as np
+import pytest
+import torch
+
+from minivista.__main__ import load_trained, main
+from minivista.config import get_scale
+from minivista.data import transfer_pairs
+from minivista.metrics import mpjpe
+from minivista.sampling import check_request, pick_reference, read_style_video, reference_clips, style_from_video
+from minivista.stage2 import load_vista
+from minivista.style_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
+from minivista.training import TrainConfig, Trainer
+
+
+def test_check_request_rejects_empty_prompts_and_bad_lengths():
+    assert check_request(["a person walks"], [40, 120]) == [10, 30]
+    with pytest.raises(ValueError, match="non-empty"):
+        check_request(["   "], [40])
+    with pytest.raises(ValueError, match="non-empty"):
+        check_request([], [])
+    for frames in (36, 200, 42):
+        with pytest.raises(ValueError, match="out of range"):
+            check_request(["a person walks"], [frames])
+
+
+def test_unknown_style_names_the_known_ones(ci_world):
+    clips = reference_clips(ci_world)
+    assert "Aeroplane" in clips and all(ids for ids in clips.values())
+    assert pick_reference("Aeroplane", clips, 1) == clips["Aeroplane"][1 % len(clips["Aeroplane"])]
+    with pytest.raises(ValueError, match="unknown style 'Zombie'; known styles: .*Aeroplane"):
+        pick_reference("Zombie", clips)
+
+
+def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
+    scale = get_scale("ci", 0)
+    small = tmp_path / "small.npy"
+    np.save(small, np.zeros((16, 32, 32, 3), np.uint8))
+    with pytest.raises(ValueError, match="32x32 frames; the frozen ViViT reads 64x64"):
+        style_from_video(small, scale)
+    flat = tmp_path / "flat.npy"
+    np.save(flat, np.zeros((16, 64, 64), np.uint8))
+    with pytest.raises(ValueError, match="expected \\(T, H, W, 3\\)"):
+        read_style_video(flat)
+    floats = tmp_path / "floats.npy"
+    np.save(floats, np.zeros((16, 64, 64, 3), np.float32))
+    with pytest.raises(ValueError, match="uint8"):
+        style_from_video(floats, scale)
+    with pytest.raises(FileNotFoundError):
+        read_style_video(tmp_path / "missing.npy")
+    one_view = tmp_path / "one.npy"
+    np.save(one_view, np.zeros((16, 64, 64, 3), np.uint8))
+    assert read_style_video(one_view).shape == (2, 16, 64, 64, 3)   # one view stands in for both
+
+
+def test_missing_or_foreign_checkpoints_get_clear_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="python -m minivista train"):
+        load_trained(get_scale("ci", 0), tmp_path / "none.pt", "cpu")
+    stage1_like = Trainer(torch.nn.Linear(2, 2), TrainConfig(steps=1), tmp_path / "dualae.pt", run_config={"stage1": {}})
+    stage1_like.save()
+    with pytest.raises(ValueError, match="not a VISTA checkpoint"):
+        load_vista(tmp_path / "dualae.pt")
+    (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_vista(tmp_path / "corrupt.pt")
+
+
+def test_sample_command_needs_exactly_one_style_reference():
+    with pytest.raises(SystemExit):
+        main(["sample", "--text", "a person walks"])
+    with pytest.raises(SystemExit):
+        main(["sample", "--text", "a person walks", "--style", "Robot", "--style-video", "x.npy"])
+
+
+def test_training_style_classifier_learns_and_round_trips(tmp_path):
+    rng = np.random.default_rng(0)
+    motions = [rng.standard_normal((60, 67)).astype(np.float32) + 2.0 * (k % 3) * np.eye(67, dtype=np.float32)[k % 3]
+               for k in range(60)]
+    labels = [k % 3 for k in range(60)]
+    config = StyleClassifierConfig(num_styles=3, width=16, steps=60, batch=16, crop_frames=40)
+    model = train_style_classifier(motions, labels, config, tmp_path / "cls.pt")
+    assert accuracy(model, motions, labels) > 0.9
+    again = load_style_classifier(tmp_path / "cls.pt")
+    x = torch.from_numpy(motions[0])[None]
+    assert torch.equal(model(x), again(x))
+    features = model.features(x)
+    assert torch.allclose(features.norm(dim=-1), torch.tensor([16 ** 0.5]))   # MSE of features ~ 2(1 - cos)
+    assert not any(p.requires_grad for p in again.parameters())
+
+
+def test_transfer_pairs_share_content_and_differ_in_style(ci_world):
+    from data_synth.world import STYLE_NAMES
+    dataset, pairs = transfer_pairs(ci_world / "transfer", "test", tuple(STYLE_NAMES))
+    assert pairs and all(source.style == "neutral" and truth.style != "neutral" for source, truth in pairs)
+    assert all(truth.meta["source_id"] == source.id and truth.meta["action"] == source.meta["action"] for source, truth in pairs)
+
+
+def test_mpjpe_known_answers():
+    rng = np.random.default_rng(0)
+    motion = rng.standard_normal((30, 22, 3))
+    shifted = motion + np.array([0.3, 0.0, 0.4])             # the whole body moved 0.5 m
+    assert mpjpe(motion, motion) == 0.0
+    assert mpjpe(shifted, motion) < 1e-12                     # pelvis aligned: a translation is no pose error
+    assert abs(mpjpe(shifted, motion, align_pelvis=False) - 0.5) < 1e-12
+    assert mpjpe(motion[:20], shifted) < 1e-12                # compared over the shorter length
+    with pytest.raises(ValueError, match="motions must"):
+        mpjpe(motion[:, :5], motion)
