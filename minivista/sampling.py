@@ -34,12 +34,17 @@ class StyleReference:
     video_features: np.ndarray         # (2, S, D) frozen ViViT steps
 
 
-def reference_clips(world: Path, split: str = "test") -> dict[str, list[str]]:
-    """Style name -> ids of the style set's clips of that split (read as real 100STYLE data is)."""
+def reference_clips(world: Path) -> dict[str, list[str]]:
+    """Style name -> ids of the style set's clips of that style, held-out ones first.
+
+    Test clips come first, then validation clips, then training clips: a style with no held-out
+    clip (possible in a tiny world) still has a reference. Read as real 100STYLE data is.
+    """
     styles = tuple(json.loads((Path(world) / "world.json").read_text())["styles"])
     out: dict[str, list[str]] = {}
-    for clip in MotionDataset(Path(world) / "style", split, known_styles=styles):
-        out.setdefault(clip.style, []).append(clip.id)
+    for split in ("test", "val", "train"):
+        for clip in MotionDataset(Path(world) / "style", split, known_styles=styles):
+            out.setdefault(clip.style, []).append(clip.id)
     return out
 
 
@@ -50,7 +55,7 @@ def pick_reference(name: str, clips: dict[str, list[str]], index: int = 0) -> st
 
 
 def style_by_name(name: str, scale: Scale, index: int = 0, device: str = "cpu") -> StyleReference:
-    """The index-th held-out clip of a style, through the cached features of the frozen ViViT."""
+    """The index-th reference clip of a style (held-out clips first), through the cached ViViT features."""
     clip_id = pick_reference(name, reference_clips(world_dir(scale)), index)
     backbone, _ = frozen_backbone(scale, device)
     key = backbone_key(backbone, scale)

@@ -27,7 +27,10 @@ def test_check_request_rejects_empty_prompts_and_bad_lengths():
 
 def test_unknown_style_names_the_known_ones(ci_world):
     clips = reference_clips(ci_world)
-    assert "Aeroplane" in clips and all(ids for ids in clips.values())
+    from data_synth.world import STYLE_NAMES
+    assert set(clips) == set(STYLE_NAMES)                  # every style has a reference, held out or not
+    test_ids = (ci_world / "style" / "test.txt").read_text().split()
+    assert all(ids[0] in test_ids for name, ids in clips.items() if any(i in test_ids for i in ids))  # held-out first
     assert pick_reference("Aeroplane", clips, 1) == clips["Aeroplane"][1 % len(clips["Aeroplane"])]
     with pytest.raises(ValueError, match="unknown style 'Zombie'; known styles: .*Aeroplane"):
         pick_reference("Zombie", clips)
