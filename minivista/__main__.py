@@ -67,7 +67,7 @@ def sample_grid(scale, out: Path, seed: int) -> list[dict]:
     from .sampling import generate_joints, style_by_name
     from .viewing import animate_skeletons, save_gif
 
-    model, text_encoder, normalizer = load_trained(scale, None, "cpu")
+    model, text_encoder, normalizer, _ = load_trained(scale, None, "cpu")
     guidance = Guidance(SAMPLE_DEFAULTS["cfg"], SAMPLE_DEFAULTS["s_text"], SAMPLE_DEFAULTS["s_style"])
     results = []
     for style in MAIN_STYLES:
@@ -140,19 +140,20 @@ SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
 
 
 def load_trained(scale, checkpoint: Path | None, device: str):
-    """(model, text encoder, normaliser) of a trained Stage 2 run (the scale's default run if none given)."""
+    """(model, text encoder, normaliser, run config) of a trained Stage 2 run (default: the scale's run)."""
     from .motion import Normalizer
     from .stage2 import load_vista, run_dir
     from .text import make_text_encoder
     from .training import load_checkpoint
 
-    checkpoint = checkpoint or run_dir(scale) / "checkpoint.pt"
-    if not Path(checkpoint).exists():
+    checkpoint = Path(checkpoint or run_dir(scale) / "checkpoint.pt")
+    if not checkpoint.exists():
         raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
                                 f"--scale {scale.name} (or pass --checkpoint)")
-    model = load_vista(checkpoint, device)
-    text_encoder = make_text_encoder(load_checkpoint(checkpoint)["run_config"]["stage2"]["text_encoder"], device=device)
-    return model, text_encoder, Normalizer.load(world_dir(scale) / "content")
+    state = load_checkpoint(checkpoint)
+    model = load_vista(checkpoint, device, state)
+    text_encoder = make_text_encoder(state["run_config"]["stage2"]["text_encoder"], device=device)
+    return model, text_encoder, Normalizer.load(world_dir(scale) / "content"), state["run_config"]
 
 
 def sample_job(args) -> dict:
@@ -162,11 +163,11 @@ def sample_job(args) -> dict:
     from .viewing import animate_skeletons, save_gif
 
     scale = get_scale(args.scale, 0)
-    model, text_encoder, normalizer = load_trained(scale, args.checkpoint, args.device)
+    model, text_encoder, normalizer, _ = load_trained(scale, args.checkpoint, args.device)
     if args.style_video:
         reference = style_from_video(args.style_video, scale, args.device)
     else:
-        reference = style_by_name(args.style, scale, device=args.device)
+        reference = style_by_name(args.style, scale)
     guidance = Guidance(args.cfg, args.s_text, args.s_style)
     joints = generate_joints(model, text_encoder, [args.text], [reference], [args.length], guidance, args.seed, normalizer,
                              args.temperature, args.device)[0]
@@ -189,12 +190,11 @@ def evaluate_job(args) -> dict:
     from dataclasses import asdict
 
     from .stage2 import prepare_data, run_dir, stage1_model
-    from .training import load_checkpoint
 
     scale = get_scale(args.scale, args.seed)
-    model, text_encoder, _ = load_trained(scale, args.checkpoint, args.device)
+    model, text_encoder, _, run_config = load_trained(scale, args.checkpoint, args.device)
     checkpoint = args.checkpoint or run_dir(scale) / "checkpoint.pt"
-    stage1 = Path(load_checkpoint(checkpoint)["run_config"]["stage1_checkpoint"])
+    stage1 = Path(run_config["stage1_checkpoint"])
     dualae, features = stage1_model(scale, args.device, checkpoint=stage1)
     data = prepare_data(scale, dualae, text_encoder, features)
     if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):

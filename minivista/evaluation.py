@@ -27,10 +27,9 @@ from .evaluators import (EvaluatorConfig, classify_styles, embed_motions, load_e
                          train_style_evaluator, train_text_motion, version_key)
 from .guidance import Guidance
 from .metrics import diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, r_precision, style_recognition
-from .sampling import StyleReference, features_to_motion, generate_features
+from .sampling import StyleReference, features_to_motion, generate_features, style_set_features
 from .stage2 import Stage2Data
 from .text import TextEncoder
-from .video_features import backbone_key, feature_path, frozen_backbone, load_features
 
 
 @dataclass(frozen=True)
@@ -111,9 +110,7 @@ def clip_frames(length: int) -> int:
 
 
 def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> dict[str, Setting]:
-    backbone, _ = frozen_backbone(scale)
-    key = backbone_key(backbone, scale)
-    features = load_features(feature_path(scale, key), key)
+    features = style_set_features(scale)
     by_style: dict[int, list] = {}
     for clip in data.style["test"]:
         by_style.setdefault(clip.style, []).append(clip)

@@ -157,11 +157,12 @@ def iterative_unmask(sample_tokens: Callable, valid: torch.Tensor, token_dim: in
     masked = valid.clone()
     scores = torch.rand(batch, length, generator=generator, device=device).masked_fill(~valid, 2.0)
     reveal_rank = scores.argsort(dim=1).argsort(dim=1)   # the order tokens are revealed in
-    lengths = valid.sum(1).tolist()
-    schedule = torch.tensor([masked_after(n, iterations) for n in lengths], device=device)  # (B, iterations)
+    lengths = valid.sum(1)
+    schedule = torch.tensor([masked_after(n, iterations) for n in lengths.tolist()], device=device)  # (B, iterations)
+    revealed_by_then = lengths[:, None] - schedule                     # (B, iterations) tokens revealed after step k
     for k in range(iterations):
-        # positions revealed at this step: rank within [L - masked_before, L - masked_after)
-        revealed_by_now = (torch.tensor(lengths, device=device) - schedule[:, k])[:, None]
+        # positions revealed at this step: the next ones in the reveal order, up to revealed_by_then[:, k]
+        revealed_by_now = revealed_by_then[:, k:k + 1]
         newly = masked & (reveal_rank < revealed_by_now)
         if not newly.any():
             continue

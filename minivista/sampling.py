@@ -8,6 +8,7 @@ test split, through its cached ViViT features) or a video: our renderer's `.npz`
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,11 +35,13 @@ class StyleReference:
     video_features: np.ndarray         # (2, S, D) frozen ViViT steps
 
 
+@functools.lru_cache(maxsize=8)
 def reference_clips(world: Path) -> dict[str, list[str]]:
     """Style name -> ids of the style set's clips of that style, held-out ones first.
 
     Test clips come first, then validation clips, then training clips: a style with no held-out
-    clip (possible in a tiny world) still has a reference. Read as real 100STYLE data is.
+    clip (possible in a tiny world) still has a reference. Read as real 100STYLE data is, once
+    per world and process (a built world does not change).
     """
     styles = tuple(json.loads((Path(world) / "world.json").read_text())["styles"])
     out: dict[str, list[str]] = {}
@@ -54,13 +57,21 @@ def pick_reference(name: str, clips: dict[str, list[str]], index: int = 0) -> st
     return clips[name][index % len(clips[name])]
 
 
-def style_by_name(name: str, scale: Scale, index: int = 0, device: str = "cpu") -> StyleReference:
+@functools.lru_cache(maxsize=4)
+def style_set_features(scale: Scale) -> dict[str, np.ndarray]:
+    """The frozen ViViT's cached features of the style set, loaded once per process.
+
+    The cache file is named by the backbone's weights, so what a path holds never changes.
+    """
+    backbone, _ = frozen_backbone(scale)
+    key = backbone_key(backbone, scale)
+    return load_features(feature_path(scale, key), key)
+
+
+def style_by_name(name: str, scale: Scale, index: int = 0) -> StyleReference:
     """The index-th reference clip of a style (held-out clips first), through the cached ViViT features."""
     clip_id = pick_reference(name, reference_clips(world_dir(scale)), index)
-    backbone, _ = frozen_backbone(scale, device)
-    key = backbone_key(backbone, scale)
-    features = load_features(feature_path(scale, key), key)
-    return StyleReference(name, clip_id, features[clip_id])
+    return StyleReference(name, clip_id, style_set_features(scale)[clip_id])
 
 
 def read_style_video(path: str | Path) -> np.ndarray:

@@ -33,7 +33,8 @@ import torch.nn.functional as F
 
 from .config import Scale, artifact_dir, world_dir
 from .data import MotionDataset
-from .dualae import DOWNSAMPLE
+from .diffusion import DiffusionConfig
+from .dualae import DOWNSAMPLE, DualAE, DualAEConfig
 from .io import atomic_save_npz
 from .mar import corrupt, training_mask
 from .motion import Normalizer
@@ -382,15 +383,13 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
     return trainer, data, report
 
 
-def load_vista(path: str | Path, device: str = "cpu") -> VISTA:
-    """A trained VISTA (EMA weights) from its checkpoint; the DualAE's weights are inside it."""
-    state = load_checkpoint(path)
+def load_vista(path: str | Path, device: str = "cpu", state: dict | None = None) -> VISTA:
+    """A trained VISTA (EMA weights) from its checkpoint (or its already loaded `state`); the DualAE is inside."""
+    state = state or load_checkpoint(path)
     for needed in ("vista", "dualae"):
         if needed not in state["run_config"]:
             raise ValueError(f"{path} is not a VISTA checkpoint (no {needed!r} in its config): "
                              "was it made by train-dualae? Train Stage 2 with: python -m minivista train")
-    from .dualae import DualAE, DualAEConfig
-    from .diffusion import DiffusionConfig
 
     def tuples(d):
         return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

@@ -130,10 +130,6 @@ def test_diffmlp_loss_weights_and_learns():
     target, context, style = torch.randn(64, 6) * 0.2 + 1.0, torch.randn(64, 10), torch.zeros(64, 5)
     out = mlp(target, context, style)
     assert out["x0"].shape == (64, 6) and out["loss"].item() == pytest.approx(1.0, abs=0.15)
-    # a zero weight on every token but one: the loss is that token's alone
-    weight = torch.zeros(64)
-    weight[3] = 1
-    assert torch.isfinite(mlp(target, context, style, weight)["loss"])
     optimizer = torch.optim.Adam(mlp.parameters(), lr=3e-3)
     first = None
     for _ in range(150):
@@ -143,6 +139,17 @@ def test_diffmlp_loss_weights_and_learns():
         loss.backward()
         optimizer.step()
     assert loss.item() < 0.7 * first
+    # once trained (ε̂ depends on x_t), a token of weight zero still does not count: garbage in it
+    # leaves the loss unchanged under the same draws, and changes it when every token counts
+    weight = (torch.arange(64) % 2).float()
+    garbage = target.clone()
+    garbage[weight == 0] = 1e3
+
+    def loss_of(x, w):
+        with torch.no_grad():
+            return mlp(x, context, style, w, generator=torch.Generator().manual_seed(5))["loss"]
+    assert torch.allclose(loss_of(target, weight), loss_of(garbage, weight), rtol=1e-6)
+    assert not torch.allclose(loss_of(target, None), loss_of(garbage, None))
 
 
 def test_diffmlp_needs_a_style_token_when_routing_late():
