@@ -179,6 +179,9 @@ def build_datasets(out: str | Path, scale: Scale | str | None = None, seed: int 
     scale = scale if isinstance(scale, Scale) else get_scale(scale, seed)
     if seed is not None and seed != scale.seed:
         scale = get_scale(scale.name, seed)
+    if not scale.synthetic:
+        raise ValueError(f"the {scale.name!r} scale reads real datasets, not a synthetic world: "
+                         "choose --scale ci or small, or link yours with python -m minivista link-world")
     out = Path(out)
     summary_path = out / "world.json"
     expected = {"scale": scale.name, "seed": scale.seed, "generator_version": GENERATOR_VERSION,

@@ -31,6 +31,9 @@ def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
     from .viewing import animate_skeletons, save_gif
 
     scale = get_scale(scale_name, seed)
+    if not scale.synthetic:
+        raise ValueError(f"main builds and shows the synthetic world; on the {scale.name!r} scale's real datasets run "
+                         "link-world, features, train-dualae and train in turn")
     print(scale.describe())
     start = time.perf_counter()
     world = world_dir(scale)
@@ -82,14 +85,12 @@ def sample_grid(scale, out: Path, seed: int) -> list[dict]:
 
 
 def render_job(scale_name: str | None, seed: int) -> dict:
-    from data_synth import build_datasets
-
+    from .real_world import prepare_world
     from .render import render_dataset
 
     scale = get_scale(scale_name, seed)
     print(scale.describe())
-    world = world_dir(scale)
-    build_datasets(world, scale)
+    world = prepare_world(scale)
     result = render_dataset(world / "style", video_dir(scale), scale.render, progress=True)
     print(json.dumps(result))
     return result
@@ -104,7 +105,7 @@ def features_job(scale_name: str | None, seed: int, device: str) -> dict:
     key = backbone_key(backbone, scale)
     if not feature_path(scale, key).exists():
         compute_features(backbone, scale, key, "style", device, progress=True)
-    summary = {k: report[k] for k in ("choice", "margin", "probes", "keys", "ssl_seconds")}
+    summary = {k: report[k] for k in ("choice", "source", "margin", "probes", "keys", "ssl_seconds") if k in report}
     print(json.dumps(summary, indent=2))
     print(f"features: {feature_path(scale, key)}")
     return summary
@@ -183,7 +184,7 @@ def sample_job(args) -> dict:
 
 
 def evaluate_job(args) -> dict:
-    from .evaluation import EVALUATION_PRESETS, evaluate_model, evaluators_for, settings_for
+    from .evaluation import evaluate_model, evaluation_config, evaluators_for, settings_for
     from .guidance import Guidance
     from .io import atomic_write_json
     from .reproduce import _plain
@@ -192,6 +193,7 @@ def evaluate_job(args) -> dict:
     from .stage2 import prepare_data, run_dir, stage1_model
 
     scale = get_scale(args.scale, args.seed)
+    config = evaluation_config(scale)
     model, text_encoder, _, run_config = load_trained(scale, args.checkpoint, args.device)
     checkpoint = args.checkpoint or run_dir(scale) / "checkpoint.pt"
     stage1 = Path(run_config["stage1_checkpoint"])
@@ -200,7 +202,6 @@ def evaluate_job(args) -> dict:
     if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):
         raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
                          "it was trained on other data; pass the scale it was trained at, or train again")
-    config = EVALUATION_PRESETS[scale.name]
     evaluators = evaluators_for(scale, data, config.evaluator, args.device)
     guidance = Guidance(args.cfg, args.s_text, args.s_style)
     start = time.perf_counter()
@@ -216,14 +217,29 @@ def evaluate_job(args) -> dict:
 
 
 def reproduce_job(args) -> dict:
+    from .evaluation import evaluation_config
     from .reproduce import reproduce
 
-    features_job(args.scale, args.seed, args.device)
     scale = get_scale(args.scale, args.seed)
+    evaluation_config(scale)  # fails early on a scale without an evaluation preset
+    features_job(args.scale, args.seed, args.device)
     results = reproduce(scale, args.out, args.device, progress=True)
     print((args.out / "results.md").read_text())
     print(f"results: {args.out / 'results.json'}, {args.out / 'results.md'}, plots in {args.out}")
     return results
+
+
+def link_world_job(args) -> dict:
+    from .real_world import link_world
+
+    scale = get_scale(args.scale, args.seed)
+    if scale.synthetic:
+        raise ValueError(f"the {scale.name!r} scale's world is synthetic (data_synth builds it); link real data under "
+                         "a real-data scale: --scale paper")
+    styles = [name.strip() for name in args.styles.split(",")] if args.styles else None
+    summary = link_world(args.humanml3d, args.style100, world_dir(scale), styles)
+    print(f"world: {world_dir(scale)} ({len(summary['styles'])} styles, {summary['counts']['style']} style clips)")
+    return summary
 
 
 def main(argv=None) -> None:
@@ -278,8 +294,16 @@ def main(argv=None) -> None:
     reproduce.add_argument("--seed", type=int, default=0)
     reproduce.add_argument("--device", default="cpu")
     reproduce.add_argument("--out", type=Path, default=Path("results"))
+    link = commands.add_parser("link-world", help="make a scale's world over real HumanML3D and 100STYLE (links, no copies)")
+    link.add_argument("--humanml3d", type=Path, required=True, help="HumanML3D in its layout (new_joint_vecs/, texts/, ...)")
+    link.add_argument("--style100", type=Path, required=True, help="SMooDi's 100STYLE release in the same layout")
+    link.add_argument("--styles", default=None, help="comma-separated styles to keep (default: all its ids name)")
+    link.add_argument("--scale", choices=sorted(SCALES), default="paper")
+    link.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    if args.command == "main":
+    if args.command == "link-world":
+        link_world_job(args)
+    elif args.command == "main":
         main_job(args.scale, args.seed, args.out)
     elif args.command == "render":
         render_job(args.scale, args.seed)
@@ -301,5 +325,5 @@ if __name__ == "__main__":
     from .text import MissingTextEncoder
     try:
         main()
-    except (ValueError, FileNotFoundError, MissingTextEncoder) as error:  # a user's mistake: the message, no traceback
+    except (ValueError, FileNotFoundError, FileExistsError, MissingTextEncoder) as error:  # a user's mistake: the message, no traceback
         raise SystemExit(f"error: {error}") from None

@@ -1,7 +1,8 @@
 """Named scales: one argument or the MINIVISTA_SCALE environment variable picks every size.
 
 `ci` is tiny, for continuous integration; `small` is the default that students run and the
-reproduction uses. Configs are typed dataclasses, printed wherever results are shown.
+reproduction uses; `paper` reads the real datasets at the paper's sizes (see `real_world.py`).
+Configs are typed dataclasses, printed wherever results are shown.
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ class VideoConfig:
 
 @dataclass(frozen=True)
 class Scale:
-    name: str                          # "ci" or "small"
+    name: str                          # "ci", "small" or "paper"
     seed: int = 0                      # master seed of the synthetic world
     synth: SynthConfig = field(default_factory=SynthConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     video: VideoConfig = field(default_factory=VideoConfig)
+    synthetic: bool = True             # False: world/ holds real datasets, linked by `link-world`
 
     def describe(self) -> str:
         return f"scale={self.name} seed={self.seed} " + " ".join(
@@ -60,6 +62,10 @@ SCALES = {
     "ci": Scale("ci", synth=SynthConfig(content_motions=160, clips_per_style_code=2, transfer_sources=6),
                 video=VideoConfig(ssl_steps=15, ssl_batch=8)),
     "small": Scale("small"),
+    # The paper's sizes on the real datasets (a GPU's work): HumanML3D and 100STYLE linked in by
+    # `python -m minivista link-world`, renders at ViViT-B/16x2's 224 pixels, Kinetics weights.
+    "paper": Scale("paper", render=RenderConfig(resolution=224), video=VideoConfig(backbone="b16x2", feature_batch=8),
+                   synthetic=False),
 }
 
 

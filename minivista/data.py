@@ -138,3 +138,9 @@ def transfer_pairs(root: str | Path, split: str = "test", known_styles: tuple[st
     pairs = [(by_id[clip.meta["source_id"]], clip) for clip in dataset
              if clip.meta.get("source_id") in by_id and clip.style != "neutral"]
     return dataset, pairs
+
+
+def seeded_subset(items: list, count: int, seed: int) -> list:
+    """`count` items drawn without replacement for a seed, kept in list order (all of them if fewer)."""
+    chosen = np.random.default_rng(seed).choice(len(items), min(count, len(items)), replace=False)
+    return [items[k] for k in sorted(chosen)]

@@ -65,6 +65,10 @@ class DualAEConfig:
             raise ValueError(f"pooling must be 'meanstd' or 'mean', got {self.pooling!r}")
 
 
+# The official code's sizes (REFERENCE §2): convolutions and latent 512 wide, on ViViT-B's 768-d features.
+PAPER_DUALAE = DualAEConfig(width=512, latent_dim=512, video_width=512, video_dim=768, style_token_dim=512)
+
+
 def latent_length(motion_frames: int) -> int:
     if motion_frames % DOWNSAMPLE:
         raise ValueError(f"motion length {motion_frames} must be a multiple of {DOWNSAMPLE}; crop it first")

@@ -3,12 +3,14 @@
 Three settings (REFERENCE §6, the paper's Experiments), each prompting the model and scoring with
 the frozen evaluators of `evaluators.py`, never with Stage 2's training classifier:
 
-    styled    style-set test captions, each with the video of *another* held-out clip of its style:
-              SRA (the reference's style) and FID against the style set's test motions
+    styled    a seeded sample of the style set's test captions (every style can be drawn), each
+              with the video of *another* held-out clip of its style: SRA (the reference's style)
+              and FID against the style set's test motions
     transfer  the transfer set's held-out content captions with a reference video of a style: SRA,
               R-Precision, and against the world's paired ground truth (the same content performed
               in that style): transfer FID and MPJPE; foot skating
-    base      content-set test captions with no style: FID against the content set, R-Precision
+    base      a seeded sample of the content set's test captions, no style: FID against the
+              content set, R-Precision
 
 Every setting is sampled `replications` times with different seeds; a figure is the mean and the
 half-width of its 95% interval. The evaluators report their own accuracy on held-out ground truth.
@@ -22,7 +24,7 @@ import numpy as np
 import torch
 
 from .config import Scale, artifact_dir, world_dir
-from .data import transfer_pairs
+from .data import seeded_subset, transfer_pairs
 from .evaluators import (EvaluatorConfig, classify_styles, embed_motions, load_evaluator, save_evaluator,
                          train_style_evaluator, train_text_motion, version_key)
 from .guidance import Guidance
@@ -47,6 +49,14 @@ EVALUATION_PRESETS = {
                            evaluator=EvaluatorConfig(steps=150, batch=32)),
     "small": EvaluationConfig(),
 }
+
+
+def evaluation_config(scale: Scale) -> EvaluationConfig:
+    """The scale's evaluation preset; the real-data scale has none (its transfer has no paired truth)."""
+    if scale.name not in EVALUATION_PRESETS:
+        raise ValueError(f"evaluation reads the synthetic world's paired transfer set and has presets for "
+                         f"{sorted(EVALUATION_PRESETS)}, not {scale.name!r}")
+    return EVALUATION_PRESETS[scale.name]
 
 
 @dataclass
@@ -103,6 +113,7 @@ class Setting:
     style_labels: np.ndarray | None        # the reference's style per prompt (None: no style)
     real_motions: list[np.ndarray]         # normalised features of the ground truth to compare with
     truth_joints: list[np.ndarray] | None  # paired true motion (transfer only)
+    prompt_motions: list[np.ndarray]       # each prompt's own ground-truth features (the GT row scores these)
 
 
 def clip_frames(length: int) -> int:
@@ -120,27 +131,28 @@ def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> di
         clip = candidates[k % len(candidates)]
         return StyleReference(data.styles[style_index], clip.id, features[clip.id])
 
-    styled_clips = data.style["test"][: config.styled_count]
+    # Seeded samples of the held-out splits: every style (and action) can be drawn, not just the
+    # ones that happen to come first in the split's order.
+    styled_clips = seeded_subset(data.style["test"], config.styled_count, scale.seed)
     styled = Setting([c.captions[0] for c in styled_clips], [reference(c.style, c.id, k) for k, c in enumerate(styled_clips)],
                      [clip_frames(len(c.motion)) for c in styled_clips], np.array([c.style for c in styled_clips]),
-                     [c.motion for c in data.style["test"]], None)
+                     [c.motion for c in data.style["test"]], None, [c.motion for c in styled_clips])
     # The transfer set is never trained on, so every split of it is held out.
     pairs = []
     for split in ("test", "val", "train"):
         transfer_set, split_pairs = transfer_pairs(world_dir(scale) / "transfer", split, tuple(data.styles))
         pairs += split_pairs
     pairs = [p for p in pairs if data.styles.index(p[1].style) in by_style]
-    chosen = np.random.default_rng(scale.seed).choice(len(pairs), min(config.transfer_count, len(pairs)), replace=False)
-    pairs = [pairs[k] for k in sorted(chosen)]  # a seeded sample: the list is ordered source by source
+    pairs = seeded_subset(pairs, config.transfer_count, scale.seed)  # the list is ordered source by source
+    truths = [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs]
     transfer = Setting([source.captions[0].text for source, _ in pairs],
                        [reference(data.styles.index(truth.style), None, k) for k, (_, truth) in enumerate(pairs)],
                        [clip_frames(len(truth.features)) for _, truth in pairs],
                        np.array([data.styles.index(truth.style) for _, truth in pairs]),
-                       [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs],
-                       [transfer_set.joints(truth.id) for _, truth in pairs])
-    base_clips = data.content["test"][: config.base_count]
+                       truths, [transfer_set.joints(truth.id) for _, truth in pairs], truths)
+    base_clips = seeded_subset(data.content["test"], config.base_count, scale.seed)
     base = Setting([c.captions[0] for c in base_clips], [None] * len(base_clips), [clip_frames(len(c.motion)) for c in base_clips],
-                   None, [c.motion for c in data.content["test"]], None)
+                   None, [c.motion for c in data.content["test"]], None, [c.motion for c in base_clips])
     return {"styled": styled, "transfer": transfer, "base": base}
 
 
@@ -170,16 +182,10 @@ def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluator
 
 def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
                         group: int) -> dict:
-    """The same metrics on held-out ground truth: the floor every model is read against."""
-    style_test = data.style["test"]
-    styled = [torch.from_numpy(c.motion) for c in style_test[: len(settings["styled"].texts)]]
-    texts = {"styled": settings["styled"].texts, "transfer": settings["transfer"].texts, "base": settings["base"].texts}
-    real = {"styled": styled, "transfer": [torch.from_numpy(m) for m in settings["transfer"].real_motions],
-            "base": [torch.from_numpy(c.motion) for c in data.content["test"][: len(texts["base"])]]}
-    results = {}
-    for name, setting in settings.items():
-        results[name] = summarise([score(real[name], setting, evaluators, text_encoder, data, group, seed=0)])
-    return results
+    """The same metrics on each prompt's own held-out ground truth: the floor every model is read against."""
+    return {name: summarise([score([torch.from_numpy(m) for m in setting.prompt_motions], setting, evaluators, text_encoder,
+                                   data, group, seed=0)])
+            for name, setting in settings.items()}
 
 
 def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,

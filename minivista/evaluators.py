@@ -3,9 +3,9 @@
 Both are trained once, on ground truth only, and cached under a version key of their config and
 training data, so every evaluation of every model reads the same frozen networks.
 
-    TextMotionEvaluator  a bidirectional GRU over motion features and an MLP over the frozen text
-                         embedding, both to unit-length 256-d vectors, trained with a symmetric
-                         InfoNCE loss on the content set. FID, R-Precision, MM-Dist and Diversity are
+    TextMotionEvaluator  a bidirectional GRU over motion features (4 frames a step) and an MLP
+                         over the frozen text embedding, both to unit-length 256-d vectors, trained
+                         with a symmetric InfoNCE loss on the content set. FID, R-Precision, MM-Dist and Diversity are
                          computed in its motion (and text) space.
     StyleEvaluator       a bidirectional GRU classifier of style trained on the style set. It is
                          deliberately a different architecture from Stage 2's convolutional
@@ -22,12 +22,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+from einops import rearrange
 from torch import nn
 
 from .io import atomic_torch_save
 from .training import load_checkpoint
 
-EVALUATOR_VERSION = 1  # bump when the architecture or training changes: cached evaluators are retrained
+EVALUATOR_VERSION = 2  # bump when the architecture or training changes: cached evaluators are retrained
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,7 @@ class EvaluatorConfig:
     feature_dim: int = 67              # motion features per frame
     text_dim: int = 384                # frozen text embedding
     width: int = 128                   # GRU hidden size per direction
+    frames_per_step: int = 4           # motion frames stacked into one GRU step
     embed_dim: int = 256               # shared text–motion space
     num_styles: int = 10               # classes of the style evaluator
     steps: int = 1200                  # Adam steps of each evaluator's one training run
@@ -44,19 +46,30 @@ class EvaluatorConfig:
 
 
 class MotionGRU(nn.Module):
-    """(B, T, 67) features with valid-frame masks -> (B, 2·width) mean of bidirectional GRU states."""
+    """(B, T, 67) features with lengths -> (B, 2·width) mean of bidirectional GRU states.
+
+    Every `frames_per_step` frames are stacked into one GRU input (nothing is lost), so the GRU runs
+    T/4 sequential steps instead of T: on a CPU that is what makes it 4x faster. HumanML3D's own
+    evaluator also reads motion at a quarter of the frame rate (its convolutions stride by 4).
+    """
 
     def __init__(self, c: EvaluatorConfig):
         super().__init__()
-        self.input = nn.Linear(c.feature_dim, c.width)
+        self.frames_per_step = c.frames_per_step
+        self.input = nn.Linear(c.frames_per_step * c.feature_dim, c.width)
         self.gru = nn.GRU(c.width, c.width, batch_first=True, bidirectional=True)
 
     def forward(self, motion, lengths):                                    # (B, T, 67), (B,)
-        packed = nn.utils.rnn.pack_padded_sequence(F.gelu(self.input(motion)), lengths.cpu(), batch_first=True,
+        k = self.frames_per_step
+        steps = -(-motion.shape[1] // k)
+        motion = F.pad(motion, (0, 0, 0, steps * k - motion.shape[1]))    # zero frames, as pad() adds
+        stacked = rearrange(motion, "b (s k) f -> b s (k f)", k=k)         # (B, T/k, k·67)
+        step_lengths = (lengths + k - 1) // k
+        packed = nn.utils.rnn.pack_padded_sequence(F.gelu(self.input(stacked)), step_lengths.cpu(), batch_first=True,
                                                    enforce_sorted=False)
         states, _ = self.gru(packed)
-        states, _ = nn.utils.rnn.pad_packed_sequence(states, batch_first=True, total_length=motion.shape[1])
-        valid = (torch.arange(motion.shape[1], device=motion.device)[None] < lengths[:, None].to(motion.device)).float()
+        states, _ = nn.utils.rnn.pad_packed_sequence(states, batch_first=True, total_length=steps)
+        valid = (torch.arange(steps, device=motion.device)[None] < step_lengths[:, None].to(motion.device)).float()
         return (states * valid[..., None]).sum(1) / valid.sum(1, keepdim=True)   # (B, 2W)
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Scale
-from .evaluation import (EVALUATION_PRESETS, evaluate_model, evaluators_for, ground_truth_scores, settings_for,
+from .evaluation import (evaluate_model, evaluation_config, evaluators_for, ground_truth_scores, settings_for,
                          table1_row)
 from .guidance import Guidance
 from .io import atomic_write_json, atomic_write_text
@@ -46,10 +46,12 @@ def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
     return config  # mean pooling changes Stage 1, not Stage 2
 
 
-def train_runs(scale: Scale, device: str = "cpu", progress: bool = False) -> dict:
-    """Every run the tables need: name -> (trainer, data)."""
+def train_runs(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[dict, dict]:
+    """Every run the tables need, name -> (trainer, data), and each run's training seconds
+    (as recorded in its checkpoint, so a cached run counts what it once took)."""
     config = STAGE2_PRESETS[scale.name]
     runs = {"VISTA": train_vista(scale, config, device=device, progress=progress)[:2]}
+    seconds = {}
     for name in ABLATIONS:
         variant = ablation_config(name, config)
         stage1_checkpoint = None
@@ -57,14 +59,16 @@ def train_runs(scale: Scale, device: str = "cpu", progress: bool = False) -> dic
             stage1 = STAGE1_PRESETS[scale.name]
             stage1 = replace(stage1, dualae=replace(stage1.dualae, pooling="mean"))
             stage1_checkpoint = stage1_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
-            train_dualae(scale, stage1, out=stage1_checkpoint.parent, device=device, progress=progress)
+            dualae_trainer, _ = train_dualae(scale, stage1, out=stage1_checkpoint.parent, device=device, progress=progress)
+            seconds["mean pooling (its DualAE)"] = round(dualae_trainer.seconds, 1)
         tag = "vista-" + name.replace(" ", "-")
         stage1_path = stage1_checkpoint or stage1_run_dir(scale) / "checkpoint.pt"
         out = run_dir(scale, tag, variant, stage1_path)
         runs[name] = train_vista(scale, variant, out=out, device=device, progress=progress,
                                  stage1_checkpoint=stage1_checkpoint,
                                  data=runs["VISTA"][1] if stage1_checkpoint is None else None)[:2]
-    return runs
+    seconds.update({name: round(trainer.seconds, 1) for name, (trainer, _) in runs.items()})
+    return runs, seconds
 
 
 def versions() -> dict:
@@ -81,8 +85,8 @@ def versions() -> dict:
 
 def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False) -> dict:
     start = time.perf_counter()
-    config = EVALUATION_PRESETS[scale.name]
-    runs = train_runs(scale, device, progress)
+    config = evaluation_config(scale)
+    runs, run_seconds = train_runs(scale, device, progress)
     trained = time.perf_counter()
     data = runs["VISTA"][1]
     text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
@@ -114,7 +118,8 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
         "samples": {name: len(s.texts) for name, s in settings.items()}, "replications": config.replications,
         "evaluators": evaluators.report, "table1": table1, "table2": table2, "details": evaluations,
         "targets": targets(table1, table2, evaluators.report), "versions": versions(),
-        "seconds": {"training": round(trained - start, 1), "total": round(time.perf_counter() - start, 1)},
+        "seconds": {"training": round(trained - start, 1), "total": round(time.perf_counter() - start, 1),
+                    "each_run_when_trained": run_seconds},
         "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -177,8 +182,9 @@ def markdown(results: dict) -> str:
         lines.append(f"| {row['s_style']:.0f} | {cell(row['styled_sra'], True)} | {cell(row['styled_rp3'], True)} | {cell(row['styled_fid'])} | "
                      f"{cell(row['transfer_sra'], True)} | {cell(row['transfer_rp3'], True)} | {cell(row['skating'])} |")
     lines += ["", "## Targets", ""] + [f"- {name}: {cell(value)}" for name, value in results["targets"].items()]
-    lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min ({results['seconds']['training'] / 60:.1f} min training); "
-              f"versions: {results['versions']}", ""]
+    each = ", ".join(f"{name} {value / 60:.1f}" for name, value in results["seconds"]["each_run_when_trained"].items())
+    lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min ({results['seconds']['training'] / 60:.1f} min training "
+              f"in this call); each run's training when it was made, min: {each}; versions: {results['versions']}", ""]
     return "\n".join(lines)
 
 

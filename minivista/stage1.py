@@ -18,7 +18,7 @@ import torch
 
 from .config import Scale, artifact_dir, world_dir
 from .data import MotionDataset
-from .dualae import DOWNSAMPLE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
+from .dualae import DOWNSAMPLE, PAPER_DUALAE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
 from .metrics import mpjpe
 from .motion import Normalizer, features_to_joints
 from .probes import linear_probe
@@ -42,6 +42,9 @@ STAGE1_PRESETS = {
     "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60), motion_batch=8, video_batch=8,
                        crop_frames=(40, 64)),
     "small": Stage1Config(),
+    # The paper trains 120 epochs and gives no batch size; these are our guesses for one GPU.
+    "paper": Stage1Config(dualae=PAPER_DUALAE, train=TrainConfig(steps=60_000, lr=2e-4, ema_decay=0.999, checkpoint_every=2000),
+                          motion_batch=64, video_batch=64),
 }
 
 

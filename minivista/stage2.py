@@ -72,6 +72,9 @@ STAGE2_PRESETS = {
     "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=TrainConfig(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16)),
     "small": Stage2Config(vista=VISTA_PRESETS["small"]),
+    # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
+    "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
+                          train=TrainConfig(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),
 }
 
 

@@ -134,12 +134,17 @@ class HashEncoder(TextEncoder):
         return torch.as_tensor(np.stack(vectors), dtype=torch.float32)
 
 
+CLIP_WEIGHTS_ENV = "MINIVISTA_CLIP_WEIGHTS"  # where the paper scale finds CLIP when no path is given
+
+
 def make_text_encoder(name: str = "minilm", clip_weights: str | Path | None = None, device: str = "cpu") -> TextEncoder:
     if name == "minilm":
         return MiniLMEncoder(device)
     if name == "clip":
-        if clip_weights is None:
-            raise MissingTextEncoder("text_encoder='clip' needs clip_weights: the path of CLIP ViT-B/32 weights on disk")
+        clip_weights = clip_weights or os.environ.get(CLIP_WEIGHTS_ENV)
+        if not clip_weights:
+            raise MissingTextEncoder(f"text_encoder='clip' needs CLIP ViT-B/32 weights on disk: pass clip_weights or set "
+                                     f"{CLIP_WEIGHTS_ENV} to an open_clip checkpoint file or a transformers CLIP folder")
         return CLIPTextEncoder(clip_weights, device)
     if name == "hash":
         return HashEncoder()

@@ -9,7 +9,9 @@ motion frames: exactly one step of the motion latent (4x downsampling).
 Features are cached under a key of the backbone's config and weights and of the render config, so
 a cache made by another backbone, or from other renders, is refused rather than silently reused.
 The default backbone is whichever of a random and a self-supervised ViViT probes better on style
-and action; the choice and the probe numbers are written to backbone.json.
+and action; the choice and the probe numbers are written to backbone.json. With real weights on
+disk (the paper's `google/vivit-b-16x2-kinetics400`), $MINIVISTA_VIVIT_WEIGHTS names the file and
+the backbone is those weights instead; the `b16x2` preset needs them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import pickle
 import time
 from dataclasses import asdict
@@ -138,17 +141,54 @@ def _load_backbone(path: Path, preset: str) -> ViViT:
     return backbone.eval().requires_grad_(False)
 
 
+PRETRAINED_ENV = "MINIVISTA_VIVIT_WEIGHTS"
+
+
+def load_pretrained(path: str | Path, preset: str) -> ViViT:
+    """A frozen ViViT from a Hugging Face `VivitModel` checkpoint file (.bin, .pt or .safetensors)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{PRETRAINED_ENV}={path}: no such file; give the path of the checkpoint file "
+                                "(pytorch_model.bin or model.safetensors of google/vivit-b-16x2-kinetics400)")
+    if path.suffix == ".safetensors":
+        try:
+            from safetensors.torch import load_file
+        except ImportError:
+            raise ImportError("reading .safetensors needs the safetensors package: pip install safetensors") from None
+        state = load_file(str(path))
+    else:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except (RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
+            raise ValueError(f"{path} is not a readable state dict ({error})") from None
+    backbone = ViViT(PRESETS[preset])
+    backbone.load_hf_state_dict(state)
+    return backbone.eval().requires_grad_(False)
+
+
 def frozen_backbone(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[ViViT, dict]:
     """The default frozen ViViT of a scale and its report; made (and its features cached) when missing.
 
-    Makes a seeded random backbone and a self-supervised one, caches both feature sets, probes
-    style and action on each (`style_probes`), and keeps the better one (`choose_backbone`).
+    With $MINIVISTA_VIVIT_WEIGHTS set, the backbone is those weights (features are computed by
+    `python -m minivista features`). Otherwise makes a seeded random backbone and a self-supervised
+    one, caches both feature sets, probes style and action on each (`style_probes`), and keeps the
+    better one (`choose_backbone`). Either way the choice is made once and recorded in backbone.json.
     """
     folder = artifact_dir(scale) / "vivit"
     report_path = folder / "backbone.json"
     if report_path.exists():
         report = json.loads(report_path.read_text())
         return _load_backbone(folder / f"{report['choice']}.pt", scale.video.backbone), report
+    if os.environ.get(PRETRAINED_ENV):
+        backbone = load_pretrained(os.environ[PRETRAINED_ENV], scale.video.backbone)
+        atomic_torch_save(folder / "pretrained.pt", backbone.state_dict())
+        report = {"choice": "pretrained", "source": os.environ[PRETRAINED_ENV], "keys": {"pretrained": backbone_key(backbone, scale)}}
+        atomic_write_json(report_path, report)
+        return backbone, report
+    if scale.video.backbone != "tiny":
+        raise FileNotFoundError(f"the {scale.video.backbone!r} backbone is not made here (self-supervised pretraining is sized for "
+                                f"'tiny'): set {PRETRAINED_ENV} to its Hugging Face checkpoint file "
+                                "(google/vivit-b-16x2-kinetics400) and rerun")
     preset = PRESETS[scale.video.backbone]
     torch.manual_seed(scale.seed)
     candidates = {"random": ViViT(preset).eval().requires_grad_(False)}

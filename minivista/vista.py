@@ -23,7 +23,7 @@ from torch import nn
 
 from .diffmlp import DiffMLP, DiffMLPConfig
 from .diffusion import DiffusionConfig
-from .dualae import DOWNSAMPLE, DualAE, DualAEConfig
+from .dualae import DOWNSAMPLE, PAPER_DUALAE, DualAE
 from .guidance import Guidance
 from .mar import MARConfig, MARTransformer, iterative_unmask
 
@@ -73,7 +73,6 @@ VISTA_PRESETS = {
     "paper": VISTAConfig(token_dim=512, text_dim=512, pooled_dim=1024, mar_width=1024, mar_depth=1, mar_heads=16,
                          mlp_width=1792, content_blocks=16, style_blocks=8),
 }
-PAPER_DUALAE = DualAEConfig(width=512, latent_dim=512, video_width=512, video_dim=768, style_token_dim=512)
 
 
 class VISTA(nn.Module):

@@ -115,3 +115,12 @@ def test_scales_and_unknown_scale(monkeypatch):
     assert get_scale().name == "ci"
     with pytest.raises(ValueError, match="unknown scale"):
         get_scale("huge")
+
+
+def test_seeded_subset_is_reproducible_ordered_and_capped():
+    from minivista.data import seeded_subset
+    items = list(range(100))
+    first = seeded_subset(items, 10, seed=3)
+    assert first == seeded_subset(items, 10, seed=3) and first == sorted(first) and len(set(first)) == 10
+    assert first != seeded_subset(items, 10, seed=4)
+    assert seeded_subset(items[:5], 10, seed=3) == items[:5]

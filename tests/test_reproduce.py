@@ -37,6 +37,9 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert [row["s_style"] for row in results["table2"]] == [1, 2, 3, 4, 5]
     assert set(results["table2"][0]) == {"s_style", "styled_sra", "styled_rp3", "styled_fid", "transfer_sra", "transfer_rp3", "skating"}
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
+    trained = results["seconds"]["each_run_when_trained"]  # every run, cached or not, with what it took
+    assert set(trained) == {"VISTA", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion", "no schedule"}
+    assert all(value > 0 for value in trained.values())
     assert (out / "results.md").read_text().startswith("# minivista reproduction")
     assert (out / "table2_sweep.png").stat().st_size > 1000
     assert 0 <= results["evaluators"]["style"]["ground_truth_sra"] <= 1
