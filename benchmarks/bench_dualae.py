@@ -40,7 +40,7 @@ def main():
     if checkpoint.exists():
         print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")
     trainer, data = train_dualae(scale, device=args.device, progress=True)
-    print(f"DualAE training: {trainer.step} steps in {trainer.seconds / 60:.1f} min (budget 10 min), "
+    print(f"DualAE training: {trainer.step} steps in {trainer.seconds / 60:.1f} min at {trainer.precision} (budget 10 min), "
           f"{trainer.skipped} skipped non-finite steps")
     metrics = evaluate(trainer.inference_model, data, "test", args.device)
     checks = {"mpjpe_motion_cm <= 3": metrics["mpjpe_motion_cm"] <= 3, "mpjpe_video_cm <= 6": metrics["mpjpe_video_cm"] <= 6,

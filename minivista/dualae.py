@@ -11,9 +11,12 @@ one step is 4 motion frames and z_v has z_m's length by construction (`latent_le
 
 Losses (REFERENCE §2), each of which can be switched off:
     reconstruction   SmoothL1(decode(z), x) + velocity term, decoding z_m or z_v (50/50 per step)
-    joints           L1 of the joint positions recovered from decoded and true features (metres):
-                     root velocities are tiny in feature space but integrate into the whole path,
-                     so this is the term that keeps the decoded path from drifting
+    pose             L1 of the joint positions recovered from decoded and true features, pelvis at
+                     the origin (metres): the error the MPJPE budget measures, in the units it uses
+    path             L1 of the recovered root path (metres): root velocities are tiny in feature
+                     space but integrate into the whole path, so this term keeps it from drifting.
+                     Kept apart from the pose term, as a path error of 25 cm would otherwise set
+                     the sign of every joint's L1 gradient and drown the 3 cm of pose error
     alignment        MSE(z_v, stopgrad(z_m)): the video side moves to the motion side, never back
     style            cross-entropy of a style head on mean_t z_v, and of one on the style token
     adversarial      least-squares GAN on decoded motion, from `adversarial_from` of training
@@ -47,7 +50,8 @@ class DualAEConfig:
     pooling: str = "meanstd"           # "meanstd" (the paper) or "mean" (the ablation)
     dilations: tuple = (9, 3, 1)       # of the residual blocks in every stage
     velocity_weight: float = 0.5       # weight of the velocity term inside reconstruction
-    joint_weight: float = 2.0          # weight of the joint-position term (metres)
+    joint_weight: float = 2.0          # weight of the pelvis-aligned joint-position term (metres)
+    path_weight: float = 1.0           # weight of the root-path term (metres)
     root_weight: float = 10.0          # extra weight of the root dims 0:4 inside reconstruction
     align_weight: float = 1.0
     style_weight: float = 1.0
@@ -109,11 +113,19 @@ class MotionEncoder(nn.Module):
 
 
 class VideoEncoder(nn.Module):
-    """Frozen-ViViT step features of both views, fused by channel concatenation, to the latent."""
+    """Frozen-ViViT step features of both views, standardised, fused by channel concatenation, to the latent.
 
-    def __init__(self, c: DualAEConfig):
+    The frozen features vary little about large offsets (per channel, a std of about 0.04 about a
+    mean of about 0.8 for the tiny backbone), so they are standardised with the training clips'
+    statistics first: the first convolution would otherwise spend its learning on the offsets.
+    """
+
+    def __init__(self, c: DualAEConfig, feature_mean=None, feature_std=None):
         super().__init__()
         self.views = c.views
+        shape = (c.views, 1, c.video_dim)
+        self.register_buffer("feature_mean", torch.zeros(shape) if feature_mean is None else torch.as_tensor(feature_mean, dtype=torch.float32).reshape(shape))
+        self.register_buffer("feature_std", torch.ones(shape) if feature_std is None else torch.as_tensor(feature_std, dtype=torch.float32).reshape(shape))
         self.net = nn.Sequential(
             nn.Conv1d(c.views * c.video_dim, c.video_width, 3, padding=1), residual_stack(c.video_width, c.dilations),
             residual_stack(c.video_width, c.dilations), nn.SiLU(), nn.Conv1d(c.video_width, c.latent_dim, 3, padding=1))
@@ -121,7 +133,8 @@ class VideoEncoder(nn.Module):
     def forward(self, video_features):                                     # (B, V, S, D)
         if video_features.dim() != 4 or video_features.shape[1] != self.views:
             raise ValueError(f"video features must be (B, {self.views}, S, D), got {tuple(video_features.shape)}")
-        return self.net(rearrange(video_features, "b v s d -> b (v d) s"))  # (B, C, S)
+        standardised = (video_features - self.feature_mean) / self.feature_std
+        return self.net(rearrange(standardised, "b v s d -> b (v d) s"))   # (B, C, S)
 
 
 class Decoder(nn.Module):
@@ -156,14 +169,15 @@ class Discriminator(nn.Module):
 # ---------------------------------------------------------------------------------------------
 
 class DualAE(nn.Module):
-    def __init__(self, config: DualAEConfig | None = None, feature_mean=None, feature_std=None):
+    def __init__(self, config: DualAEConfig | None = None, feature_mean=None, feature_std=None,
+                 video_mean=None, video_std=None):
         super().__init__()
         self.config = c = config or DualAEConfig()
         # The normaliser of the feature space it reads and writes, kept with the weights.
         self.register_buffer("feature_mean", torch.as_tensor(feature_mean if feature_mean is not None else torch.zeros(c.feature_dim), dtype=torch.float32))
         self.register_buffer("feature_std", torch.as_tensor(feature_std if feature_std is not None else torch.ones(c.feature_dim), dtype=torch.float32))
         self.motion_encoder = MotionEncoder(c)
-        self.video_encoder = VideoEncoder(c)
+        self.video_encoder = VideoEncoder(c, video_mean, video_std)  # (views, video_dim) statistics
         self.decoder = Decoder(c)
         pooled = 2 * c.latent_dim if c.pooling == "meanstd" else c.latent_dim
         self.style_mlp = nn.Sequential(nn.Linear(pooled, c.style_token_dim), nn.SiLU(), nn.Linear(c.style_token_dim, c.style_token_dim))
@@ -223,6 +237,12 @@ def reconstruction_loss(predicted, target, velocity_weight: float, root_weight: 
     return position + velocity_weight * (change * weights).mean()
 
 
+def joint_losses(decoded_joints, target_joints):
+    """(B, T, 22, 3) joints in metres -> (pose, path): L1 with the pelvis at the origin, L1 of the pelvis."""
+    pose = (decoded_joints - decoded_joints[..., :1, :]) - (target_joints - target_joints[..., :1, :])
+    return pose.abs().mean(), (decoded_joints[..., 0, :] - target_joints[..., 0, :]).abs().mean()
+
+
 def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_motion, video_features, style_labels,
                   progress: float, decode_video: bool) -> dict[str, torch.Tensor]:
     """All generator-side losses of one step; `total` is what the optimiser minimises.
@@ -240,9 +260,9 @@ def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_mot
                          "are not aligned: video features need one step per 4 motion frames")
     # One decoder reads either latent: this step decodes the motion latent or the video one.
     target = torch.cat([motion, video_motion]) if not decode_video else video_motion
-    decoded = model.decode(latent_motion if not decode_video else latent_video)
+    decoded = model.decode(latent_motion if not decode_video else latent_video).float()  # losses in fp32 under autocast
     losses = {"reconstruction": reconstruction_loss(decoded, target, c.velocity_weight, c.root_weight)}
-    losses["joints"] = (model.to_joints(decoded) - model.to_joints(target)).abs().mean()
+    losses["pose"], losses["path"] = joint_losses(model.to_joints(decoded), model.to_joints(target))
     losses["alignment"] = F.mse_loss(latent_video, paired_motion_latent.detach())  # stop-gradient on the motion side
     token = model.style_token(latent_video)
     losses["style"] = (F.cross_entropy(model.style_head(latent_video.mean(-1)), style_labels)
@@ -253,7 +273,7 @@ def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_mot
         losses["cycle"] = F.mse_loss(model.encode_motion(decoded), source.detach())
     else:
         losses["cycle"] = decoded.new_zeros(())
-    losses["total"] = (losses["reconstruction"] + c.joint_weight * losses["joints"]
+    losses["total"] = (losses["reconstruction"] + c.joint_weight * losses["pose"] + c.path_weight * losses["path"]
                        + sum(weights[name] * losses[name] for name in weights))
     losses["decoded"] = decoded.detach()
     losses["target"] = target

@@ -29,7 +29,8 @@ from .video_features import backbone_key, feature_path, frozen_backbone, load_fe
 @dataclass(frozen=True)
 class Stage1Config:
     dualae: DualAEConfig = field(default_factory=DualAEConfig)
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=2000, lr=1e-3, ema_decay=0.99))
+    # bf16 autocast where the chip has bf16 units: 1.6x faster convolutions here, so 2800 steps fit 10 min.
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=2800, lr=1e-3, ema_decay=0.99, precision="auto"))
     motion_batch: int = 32             # motion-only crops per step
     video_batch: int = 32              # paired (motion, video) crops per step
     # Motion frames per crop, one length per step in turn. The convolutions see about 100 frames,
@@ -39,11 +40,13 @@ class Stage1Config:
 
 
 STAGE1_PRESETS = {
-    "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60), motion_batch=8, video_batch=8,
+    "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60, precision="auto"),
+                       motion_batch=8, video_batch=8,
                        crop_frames=(40, 64)),
     "small": Stage1Config(),
     # The paper trains 120 epochs and gives no batch size; these are our guesses for one GPU.
-    "paper": Stage1Config(dualae=PAPER_DUALAE, train=TrainConfig(steps=60_000, lr=2e-4, ema_decay=0.999, checkpoint_every=2000),
+    "paper": Stage1Config(dualae=PAPER_DUALAE, train=TrainConfig(steps=60_000, lr=2e-4, ema_decay=0.999, checkpoint_every=2000,
+                                                                 precision="auto"),
                           motion_batch=64, video_batch=64),
 }
 
@@ -105,6 +108,12 @@ def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random
     return motion, torch.from_numpy(np.stack(videos)), torch.tensor([c.style for c in picks])
 
 
+def video_statistics(clips: list[TrainingClip]) -> tuple[np.ndarray, np.ndarray]:
+    """Per view and channel mean and std, (V, D) each, of the training clips' video features."""
+    steps = np.concatenate([clip.video for clip in clips], axis=1)    # (V, all steps, D)
+    return steps.mean(axis=1), steps.std(axis=1) + 1e-6
+
+
 def config_tag(config: Stage1Config) -> str:
     """8 hex digits naming a Stage 1 config (its training seed and device aside)."""
     described = json.dumps(asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), sort_keys=True)
@@ -129,7 +138,7 @@ def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Pa
     if data is None:
         data = load_data(scale, load_features(feature_path(scale, key), key))
     dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=backbone.config.width)
-    model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std)
+    model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std, *video_statistics(data.style["train"]))
     discriminator = Discriminator(dualae_config)
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
     out = Path(out) if out else run_dir(scale, config=config)

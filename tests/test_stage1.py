@@ -109,6 +109,30 @@ def test_non_finite_losses_are_skipped_and_counted(tmp_path):
     assert trainer.skipped == 3 and all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
 
 
+def test_bf16_autocast_trains_in_bf16_and_keeps_weights_losses_and_eval_in_fp32(tmp_path):
+    from minivista.training import native_bf16, resolve_precision
+    model, critic = DualAE(CONFIG), Discriminator(CONFIG)
+    seen = []
+    model.decoder.register_forward_hook(lambda module, inputs, output: seen.append(output.dtype))
+    trainer = Trainer(model, TrainConfig(steps=2, precision="bf16", ema_decay=0.5), tmp_path / "ckpt.pt")
+    before = [p.clone() for p in model.parameters()]
+
+    def step(index, progress):
+        losses = dualae_losses(model, critic, *batch(), progress=0.9, decode_video=bool(index % 2))
+        assert all(losses[name].dtype == torch.float32 for name in ("total", "pose", "alignment", "style"))
+        return losses
+    trainer.fit(step)
+    assert seen == [torch.bfloat16, torch.bfloat16]       # the convolutions ran in bf16 ...
+    assert all(p.dtype == torch.float32 for p in model.parameters())  # ... the weights stay fp32 ...
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.parameters()))  # ... and trained
+    assert load_checkpoint(tmp_path / "ckpt.pt")["run_config"]["precision"] == "bf16"
+    assert model.decode(model.encode_motion(torch.zeros(1, 8, 67))).dtype == torch.float32  # outside fit: fp32
+    assert resolve_precision("fp32", torch.device("cpu")) == "fp32"
+    assert resolve_precision("auto", torch.device("cpu")) == ("bf16" if native_bf16(torch.device("cpu")) else "fp32")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        resolve_precision("fp16", torch.device("cpu"))
+
+
 def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
     with pytest.raises(FileNotFoundError, match="train first"):
         load_checkpoint(tmp_path / "none.pt")
@@ -133,10 +157,24 @@ def test_root_dims_weigh_more_in_reconstruction():
     assert torch.isclose(reconstruction_loss(root_error, target, 0.5, 1.0), reconstruction_loss(joint_error, target, 0.5, 1.0))
 
 
+def test_pose_loss_ignores_the_path_and_path_loss_ignores_the_pose():
+    from minivista.dualae import joint_losses
+    from minivista.motion import features_to_joints
+    target = torch.randn(2, 12, 67, dtype=torch.float64) * 0.05
+    drifted, bent = target.clone(), target.clone()
+    drifted[..., 1:3] += 0.02     # the root walks elsewhere, the pose (facing unchanged) stays
+    bent[..., 10] += 0.05         # one local joint coordinate moves, the root stays
+    pose, path = joint_losses(features_to_joints(drifted), features_to_joints(target))
+    assert pose < 1e-12 and path > 0.01
+    pose, path = joint_losses(features_to_joints(bent), features_to_joints(target))
+    assert path < 1e-12 and pose > 0.05 / 22 / 3 / 2
+
+
 def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
     from minivista.stage1 import load_dualae
     mean, std = torch.linspace(-1, 1, 67), torch.linspace(0.5, 2, 67)
-    model = DualAE(CONFIG, mean, std)
+    video_mean, video_std = torch.full((2, 24), 0.8), torch.linspace(0.02, 0.08, 48).reshape(2, 24)
+    model = DualAE(CONFIG, mean, std, video_mean, video_std)
     trainer = Trainer(model, TrainConfig(steps=1, ema_decay=None), tmp_path / "ckpt.pt",
                       run_config={"dualae": CONFIG.__dict__})
     trainer.fit(lambda i, p: {"total": model.decode(model.encode_motion(torch.randn(2, 8, 67))).pow(2).mean()})
@@ -144,6 +182,23 @@ def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
     motion = torch.randn(1, 16, 67)
     assert torch.allclose(loaded.decode(loaded.encode_motion(motion)), model.eval().decode(model.encode_motion(motion)))
     assert torch.equal(loaded.feature_std, std) and loaded.to_joints(torch.zeros(1, 4, 67)).shape == (1, 4, 22, 3)
+    video = torch.randn(1, 2, 4, 24)
+    assert torch.allclose(loaded.encode_video(video), model.encode_video(video))
+
+
+def test_video_features_are_standardised_before_the_first_convolution():
+    from minivista.stage1 import TrainingClip, video_statistics
+    rng = np.random.default_rng(0)
+    offset, spread = rng.uniform(0.5, 1.0, (2, 1, 24)), rng.uniform(0.02, 0.08, (2, 1, 24))
+    clips = [TrainingClip(str(i), np.zeros((8, 67)), (offset + spread * rng.standard_normal((2, 50, 24))).astype(np.float32))
+             for i in range(4)]
+    mean, std = video_statistics(clips)
+    assert mean.shape == std.shape == (2, 24) and np.allclose(std, spread[:, 0], rtol=0.2)
+    raw, standardised = DualAE(CONFIG), DualAE(CONFIG, video_mean=mean, video_std=std)
+    standardised.load_state_dict({**raw.state_dict(), **{k: v for k, v in standardised.state_dict().items() if "video_encoder.feature" in k}})
+    unit = torch.randn(1, 2, 4, 24)
+    as_recorded = torch.from_numpy(mean)[None, :, None] + unit * torch.from_numpy(std)[None, :, None]  # (1, 2, 4, 24)
+    assert torch.allclose(standardised.encode_video(as_recorded), raw.encode_video(unit), atol=1e-5)
 
 
 def test_asking_for_cuda_without_it_is_a_clear_error():
