@@ -6,7 +6,8 @@
 It does what every stage needs and nothing more: AdamW, gradient-norm clipping, an optional EMA of
 the weights, bf16 mixed precision where the chip computes bf16 natively, a tqdm progress bar, a
 loss history that notebooks plot, seeds, device placement, and atomic checkpoints (temporary
-file, then rename) holding the run's config, from which `fit` resumes. Extra modules and optimisers (a GAN's discriminator) are checkpointed alongside.
+file, then rename) holding the run's config, from which `fit` resumes. Extra modules and
+optimisers (a GAN's discriminator) are checkpointed alongside.
 Non-finite losses skip the step and are counted, never silently trained on.
 """
 
