@@ -1,10 +1,13 @@
 """Stage 2 training throughput: samples per second and achieved FLOP/s against this machine's matmul rate.
 
-    python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12]
+    python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12] [--precision fp32] [--threads N]
 
 FLOPs of a step (forward and backward, every matmul, convolution and attention) are counted by
 torch's FlopCounterMode on real batches of the scale; the fp32 matrix-multiply rate is measured in
-the same run on square 2048 matrices. Budget (issue 4): flops_fraction >= 0.4.
+the same run on square 2048 matrices. Budget (issue 4): flops_fraction >= 0.4, read in fp32 against
+the fp32 rate; `--precision bf16` (the small preset's "auto" on a chip with bf16 units) times the
+same steps under bf16 autocast, and its fraction is still of the fp32 rate. Two copies started
+side by side with `--threads 1` measure what `reproduce`'s two worker processes get.
 Last line: train_samples_per_s=<x> flops_fraction=<x>
 """
 
@@ -40,7 +43,11 @@ def main():
     parser.add_argument("--scale", default="small")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--steps", type=int, default=12)
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own choice)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     scale = get_scale(args.scale, 0)
     config = STAGE2_PRESETS[scale.name]
     print(scale.describe())
@@ -59,7 +66,8 @@ def main():
                 "reference": collate(pick(data.style["train"], config.content_batch), rng, args.device)}
 
     def step(batch, run_cycle):
-        losses = stage2_step(model, config, batch, classifier, TermGuard(), run_cycle)
+        with torch.autocast(torch.device(args.device).type, dtype=torch.bfloat16, enabled=args.precision == "bf16"):
+            losses = stage2_step(model, config, batch, classifier, TermGuard(), run_cycle)
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizer.step()
@@ -81,7 +89,7 @@ def main():
     seconds = (time.perf_counter() - start) / len(fixed)
     samples = config.content_batch + config.style_batch
     achieved = step_flops / seconds
-    print(f"step: {seconds * 1000:.0f} ms, {step_flops / 1e9:.1f} GFLOP (no cycle {flops[0] / 1e9:.1f}, "
+    print(f"{args.precision} step: {seconds * 1000:.0f} ms, {step_flops / 1e9:.1f} GFLOP (no cycle {flops[0] / 1e9:.1f}, "
           f"with cycle {flops[1] / 1e9:.1f}), {torch.get_num_threads()} threads")
     print(f"fp32 matmul rate: {rate / 1e9:.1f} GFLOP/s; achieved: {achieved / 1e9:.1f} GFLOP/s")
     print(f"Stage 2 at {scale.name}: {config.train.steps} steps would take {config.train.steps * seconds / 60:.1f} min "

@@ -223,7 +223,7 @@ def reproduce_job(args) -> dict:
     scale = get_scale(args.scale, args.seed)
     evaluation_config(scale)  # fails early on a scale without an evaluation preset
     features_job(args.scale, args.seed, args.device)
-    results = reproduce(scale, args.out, args.device, progress=True)
+    results = reproduce(scale, args.out, args.device, progress=True, workers=args.workers)
     print((args.out / "results.md").read_text())
     print(f"results: {args.out / 'results.json'}, {args.out / 'results.md'}, plots in {args.out}")
     return results
@@ -294,6 +294,8 @@ def main(argv=None) -> None:
     reproduce.add_argument("--seed", type=int, default=0)
     reproduce.add_argument("--device", default="cpu")
     reproduce.add_argument("--out", type=Path, default=Path("results"))
+    reproduce.add_argument("--workers", type=int, default=None,
+                           help="processes that train and sample side by side (default: 2 on a CPU, 1 on a GPU)")
     link = commands.add_parser("link-world", help="make a scale's world over real HumanML3D and 100STYLE (links, no copies)")
     link.add_argument("--humanml3d", type=Path, required=True, help="HumanML3D in its layout (new_joint_vecs/, texts/, ...)")
     link.add_argument("--style100", type=Path, required=True, help="SMooDi's 100STYLE release in the same layout")

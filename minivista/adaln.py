@@ -17,6 +17,11 @@ Dual-AdaLN (REFERENCE §3) adds a second modulation from the style token s, also
 so at initialisation the output does not depend on the style token at all, and a trained style can
 at most double or remove the content's scale, never flip its sign.
 
+A clip's tokens share one style token, so a caller may pass the B distinct tokens (B, S) with
+`style_index` (N,), each row's token: the style modulations are then computed once per token and
+gathered, instead of once per row (during training a clip has about 100 rows: its masked tokens,
+each drawn 4 times).
+
 The weight schedule: w = linspace(0, 1, n_blocks) over the whole stack of blocks, content blocks
 first. Only the style blocks read their w, so style enters late and grows with depth; the final
 layer uses w = 1. `schedule=False` (the ablation) gives every style block w = 1.
@@ -30,6 +35,11 @@ from torch import nn
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     return x * (1 + scale) + shift
+
+
+def per_row(modulation: torch.Tensor, style_index: torch.Tensor | None) -> torch.Tensor:
+    """(B, K) modulations of distinct style tokens -> (N, K) rows; None: they are per row already."""
+    return modulation if style_index is None else modulation[style_index]
 
 
 def zero_linear(in_features: int, out_features: int) -> nn.Linear:
@@ -64,7 +74,7 @@ class ContentBlock(nn.Module):
     def residual(self, x, shift, scale, gate):
         return x + gate * self.mlp(modulate(self.norm(x), shift, scale))
 
-    def forward(self, x, condition, style_token=None):                    # (N, W), (N, W)
+    def forward(self, x, condition, style_token=None, style_index=None):  # (N, W), (N, W)
         return self.residual(x, *self.content_modulation(condition))
 
 
@@ -76,9 +86,9 @@ class DualAdaLNBlock(ContentBlock):
         self.weight = weight
         self.style_modulation = zero_linear(style_dim, 3 * width)
 
-    def forward(self, x, condition, style_token):                         # (N, W), (N, W), (N, S)
+    def forward(self, x, condition, style_token, style_index=None):       # (N, W), (N, W), (N or B, S), (N,)
         shift, scale, gate = self.content_modulation(condition)
-        shift_s, scale_s, gate_s = self.style_modulation(style_token).chunk(3, dim=-1)
+        shift_s, scale_s, gate_s = per_row(self.style_modulation(style_token), style_index).chunk(3, dim=-1)
         w = self.weight
         return self.residual(x, shift + w * shift_s, scale * 2 * torch.sigmoid(w * scale_s), gate + w * gate_s)
 
@@ -93,9 +103,9 @@ class FinalLayer(nn.Module):
         self.style_modulation = zero_linear(style_dim, 2 * width) if style_dim else None
         self.linear = zero_linear(width, out_features)
 
-    def forward(self, x, condition, style_token=None):
+    def forward(self, x, condition, style_token=None, style_index=None):
         shift, scale = self.modulation(condition).chunk(2, dim=-1)
         if self.style_modulation is not None:
-            shift_s, scale_s = self.style_modulation(style_token).chunk(2, dim=-1)
+            shift_s, scale_s = per_row(self.style_modulation(style_token), style_index).chunk(2, dim=-1)
             shift, scale = shift + shift_s, scale * 2 * torch.sigmoid(scale_s)
         return self.linear(modulate(self.norm(x), shift, scale))

@@ -72,14 +72,15 @@ class DiffMLPNet(nn.Module):
                                     + [DualAdaLNBlock(c.width, c.style_dim, w) for w in self.block_weights])
         self.final = FinalLayer(c.width, c.token_dim, c.style_dim if c.late_style else None)
 
-    def forward(self, x_t, t, context, style_token=None):                  # (N, C), (N,), (N, Z), (N, S)
+    def forward(self, x_t, t, context, style_token=None, style_index=None):  # (N, C), (N,), (N, Z), (N, S)
+        """style_token (N, S) per row, or (B, S) distinct tokens with style_index (N,) (adaln.py)."""
         if self.config.late_style and style_token is None:
             raise ValueError("this DiffMLP routes style late: pass a style token (zeros for the null style)")
         h = self.input(x_t)                                                  # (N, W)
         condition = self.time_embedding(t) + self.context_embedding(context)  # y (N, W)
         for block in self.blocks:
-            h = block(h, condition, style_token)
-        return self.final(h, condition, style_token)                         # (N, C)
+            h = block(h, condition, style_token, style_index)
+        return self.final(h, condition, style_token, style_index)            # (N, C)
 
 
 class DiffMLP(nn.Module):
@@ -90,8 +91,9 @@ class DiffMLP(nn.Module):
         self.train_diffusion = GaussianDiffusion(c.diffusion)
         self.sample_diffusion = GaussianDiffusion(c.diffusion, respaced=True)
 
-    def forward(self, target, context, style_token=None, weight=None, generator=None) -> dict:
-        """Diffusion loss on tokens. target (N, C), context (N, Z), style (N, S), weight (N,) e.g. the mask.
+    def forward(self, target, context, style_token=None, weight=None, generator=None, style_index=None) -> dict:
+        """Diffusion loss on tokens. target (N, C), context (N, Z), style (N, S) or (B, S) with
+        style_index (N,), weight (N,) e.g. the mask.
 
         Returns `loss` (weighted mean MSE of ε) and `x0`, the one-step prediction of the first draw
         of every token, clipped to ±X0_CLIP, for the losses that need a clean token.
@@ -99,9 +101,12 @@ class DiffMLP(nn.Module):
         multiplier = self.config.batch_multiplier
         targets = repeat(target, "n c -> (m n) c", m=multiplier)
         contexts = repeat(context, "n z -> (m n) z", m=multiplier)
-        styles = repeat(style_token, "n s -> (m n) s", m=multiplier) if style_token is not None else None
+        if style_index is not None:  # the distinct tokens stay as they are; each draw points at its row's
+            styles, style_rows = style_token, repeat(style_index, "n -> (m n)", m=multiplier)
+        else:
+            styles, style_rows = repeat(style_token, "n s -> (m n) s", m=multiplier) if style_token is not None else None, None
         index, noise, x_t = self.train_diffusion.training_terms(targets, generator)
-        epsilon = self.net(x_t, index, contexts, styles)
+        epsilon = self.net(x_t, index, contexts, styles, style_rows)
         per_token = (epsilon - noise).pow(2).mean(-1)                       # (M N,)
         weights = torch.ones(len(target), device=target.device) if weight is None else weight.float()
         weights = repeat(weights, "n -> (m n)", m=multiplier)
@@ -110,7 +115,7 @@ class DiffMLP(nn.Module):
         x0 = self.train_diffusion.predict_x0(x_t[first], index[first], epsilon[first]).clamp(-X0_CLIP, X0_CLIP)
         return {"loss": loss, "x0": x0}
 
-    def one_step_x0(self, target, context, style_token, min_alpha_bar: float = 0.1, generator=None):
+    def one_step_x0(self, target, context, style_token, min_alpha_bar: float = 0.1, generator=None, style_index=None):
         """Noise `target` to a level with ᾱ_t >= min_alpha_bar and predict x̂_0 in one step (the cycle pass).
 
         Restricting the level is the guard of REFERENCE §5: at ᾱ_t -> 0 the division by sqrt(ᾱ_t)
@@ -121,7 +126,7 @@ class DiffMLP(nn.Module):
         index = torch.randint(0, allowed, (len(target),), device=target.device, generator=generator)
         noise = torch.randn(target.shape, device=target.device, dtype=target.dtype, generator=generator)
         x_t = diffusion.q_sample(target, index, noise)
-        epsilon = self.net(x_t, index, context, style_token)
+        epsilon = self.net(x_t, index, context, style_token, style_index)
         return diffusion.predict_x0(x_t, index, epsilon).clamp(-X0_CLIP, X0_CLIP)
 
     @torch.no_grad()

@@ -32,6 +32,7 @@ from .metrics import diversity, fid, foot_skating_ratio, mean_interval, mm_dista
 from .sampling import StyleReference, features_to_motion, generate_features, style_set_features
 from .stage2 import Stage2Data
 from .text import TextEncoder
+from .training import resolve_precision
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class EvaluationConfig:
     base_count: int = 96               # content prompts per replication
     replications: int = 3              # sampling seeds per figure
     group: int = 32                    # R-Precision group size
+    precision: str = "auto"            # of sampling (training.py): bf16 where the chip has bf16 units; scoring is fp32
     evaluator: EvaluatorConfig = EvaluatorConfig()
 
 
@@ -193,13 +195,18 @@ def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, eval
                    replications: int | None = None) -> dict:
     """{setting: {metric: (mean, half-width)}} over replications; base runs without style whatever the guidance."""
     replications = replications or config.replications
+    device = next(model.parameters()).device
+    # bf16 sampling is 1.6-1.8x faster on this repository's AMX CPU and moved styled SRA and FID of
+    # 96 samples by at most 0.001; the evaluators then score the float32 motions.
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolve_precision(config.precision, device) == "bf16")
     runs: dict[str, list[dict]] = {name: [] for name in which}
     for replication in range(replications):
         for name in which:
             setting = settings[name]
             used = Guidance("2way", guidance.s_text) if name == "base" and guidance.mode.startswith("3way") else guidance
-            generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, used,
-                                          seed + 1000 * replication)
+            with autocast:
+                generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, used,
+                                              seed + 1000 * replication, device=str(device))
             runs[name].append(score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication))
     return {name: summarise(values) for name, values in runs.items()}
 

@@ -2,38 +2,54 @@
 
 Runs (each cached in its own run folder, so a second call only evaluates):
     VISTA            the scale's Stage 2 preset on the default DualAE
-    no cycle         pass 3 off
-    mean pooling     a DualAE with mean-only pooling of the video latent, and Stage 2 on it
-    early fusion     style through the transformer's adaLN instead of Dual-AdaLN
-    no schedule      every style block at weight 1
+    ablation: none   VISTA again, trained for the ablations' shorter budget (ABLATION_STEPS)
+    no cycle         pass 3 off                                            } each at the
+    mean pooling     a DualAE with mean-only pooling, and Stage 2 on it    } ablations'
+    early fusion     style through the transformer's adaLN                 } budget, read
+    no schedule      every style block at weight 1                         } against "none"
 
 Table 1 rows: GT (held-out ground truth), VISTA-2way (s = 4.5), VISTA-3way (s_text 4.5,
 s_style 2.0), VISTA-3way with s_style 0 (the same model with its style dial at zero), and the
-ablations at 2-way s = 4.5. Table 2: s_style 1..5 at s_text 4.5 (3-way).
+ablation rows at 2-way s = 4.5. Table 2: s_style 1..5 at s_text 4.5 (3-way).
 Outputs: results.json, results.md and two plots in --out, with seeds, sample counts, package
 versions and wall time.
+
+On a CPU the runs and the evaluators train, and then the rows are sampled, in `workers` processes of
+cores / workers threads each: two single-thread processes do 1.2-1.4x the work of one process on
+two threads, because these small matrices keep a second thread only partly busy.
 """
 
 from __future__ import annotations
 
+import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import asdict, replace
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .config import Scale
 from .evaluation import (evaluate_model, evaluation_config, evaluators_for, ground_truth_scores, settings_for,
                          table1_row)
 from .guidance import Guidance
 from .io import atomic_write_json, atomic_write_text
-from .stage1 import STAGE1_PRESETS, run_dir as stage1_run_dir, train_dualae
-from .stage2 import STAGE2_PRESETS, Stage2Config, make_text_encoder, run_dir, train_vista
+from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
+from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder, prepare_data, run_dir, stage1_model,
+                     style_classifier, train_vista)
 
 ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
+REFERENCE_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
+# Stage 2 steps of every ablation run and of its reference: half the small preset's 1000 keeps the
+# whole reproduction within an hour on two cores, and a shorter run has not yet saturated SRA, so
+# what a switch costs still shows.
+ABLATION_STEPS = {"ci": 30, "small": 500}
 
 
 def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
@@ -43,36 +59,140 @@ def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
         return replace(config, vista=replace(config.vista, style_routing="early"))
     if name == "no schedule":
         return replace(config, vista=replace(config.vista, weight_schedule=False))
-    return config  # mean pooling changes Stage 1, not Stage 2
+    return config  # mean pooling changes Stage 1, not Stage 2; "none" changes nothing
 
 
-def train_runs(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[dict, dict]:
-    """Every run the tables need, name -> (trainer, data), and each run's training seconds
-    (as recorded in its checkpoint, so a cached run counts what it once took)."""
+def mean_pooling_stage1(scale: Scale) -> tuple[Stage1Config, Path]:
+    stage1 = STAGE1_PRESETS[scale.name]
+    stage1 = replace(stage1, dualae=replace(stage1.dualae, pooling="mean"))
+    return stage1, stage1_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
+
+
+def run_plan(scale: Scale) -> dict[str, tuple[Stage2Config, Path, Path]]:
+    """Every run the tables need: name -> (Stage 2 config, its folder, its Stage 1 checkpoint)."""
     config = STAGE2_PRESETS[scale.name]
-    runs = {"VISTA": train_vista(scale, config, device=device, progress=progress)[:2]}
+    short = replace(config, train=replace(config.train, steps=ABLATION_STEPS[scale.name]))
+    default_stage1 = stage1_run_dir(scale) / "checkpoint.pt"
+    plan = {"VISTA": (config, run_dir(scale, "vista", config, default_stage1), default_stage1)}
+    for name in ("none",) + ABLATIONS:
+        variant = ablation_config(name, short)
+        stage1 = mean_pooling_stage1(scale)[1] if name == "mean pooling" else default_stage1
+        plan[name] = (variant, run_dir(scale, "vista-" + name.replace(" ", "-"), variant, stage1), stage1)
+    return plan
+
+
+# ---------------------------------------------------------------------------------------------
+# Work done in the worker processes
+# ---------------------------------------------------------------------------------------------
+
+_PREPARED: dict = {}  # (scale, Stage 1 checkpoint) -> Stage2Data: each process encodes a DualAE's tokens once
+
+
+def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
+    key = (scale, str(stage1_checkpoint))
+    if key not in _PREPARED:
+        dualae, features = stage1_model(scale, device, checkpoint=stage1_checkpoint)
+        _PREPARED[key] = prepare_data(scale, dualae, make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder), features)
+    return _PREPARED[key]
+
+
+def train_job(scale: Scale, name: str, device: str, progress: bool, threads: int | None) -> dict[str, float]:
+    """Train one run of the plan (and, for mean pooling, its DualAE); its training seconds by name."""
+    if threads:
+        torch.set_num_threads(threads)
+    config, out, stage1_checkpoint = run_plan(scale)[name]
     seconds = {}
-    for name in ABLATIONS:
-        variant = ablation_config(name, config)
-        stage1_checkpoint = None
-        if name == "mean pooling":
-            stage1 = STAGE1_PRESETS[scale.name]
-            stage1 = replace(stage1, dualae=replace(stage1.dualae, pooling="mean"))
-            stage1_checkpoint = stage1_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
-            dualae_trainer, _ = train_dualae(scale, stage1, out=stage1_checkpoint.parent, device=device, progress=progress)
-            seconds["mean pooling (its DualAE)"] = round(dualae_trainer.seconds, 1)
-        tag = "vista-" + name.replace(" ", "-")
-        stage1_path = stage1_checkpoint or stage1_run_dir(scale) / "checkpoint.pt"
-        out = run_dir(scale, tag, variant, stage1_path)
-        runs[name] = train_vista(scale, variant, out=out, device=device, progress=progress,
-                                 stage1_checkpoint=stage1_checkpoint,
-                                 data=runs["VISTA"][1] if stage1_checkpoint is None else None)[:2]
-    seconds.update({name: round(trainer.seconds, 1) for name, (trainer, _) in runs.items()})
-    return runs, seconds
+    if name == "mean pooling":
+        dualae_trainer, _ = train_dualae(scale, mean_pooling_stage1(scale)[0], out=stage1_checkpoint.parent, device=device,
+                                       progress=progress)
+        seconds["mean pooling (its DualAE)"] = round(dualae_trainer.seconds, 1)
+    trainer, _, _ = train_vista(scale, config, out=out, device=device, progress=progress, stage1_checkpoint=stage1_checkpoint,
+                                data=prepared_data(scale, stage1_checkpoint, device))
+    seconds[name] = round(trainer.seconds, 1)
+    return seconds
+
+
+def evaluators_job(scale: Scale, device: str, threads: int | None) -> dict[str, float]:
+    """Train (or load the cached) evaluators beside the runs; the seconds it took."""
+    if threads:
+        torch.set_num_threads(threads)
+    start = time.perf_counter()
+    evaluators_for(scale, prepared_data(scale, run_plan(scale)["VISTA"][2], device), evaluation_config(scale).evaluator, device)
+    return {"evaluators": round(time.perf_counter() - start, 1)}
+
+
+EVALUATORS_COST = 650  # the evaluators' training in Stage 2 steps: 10.5 min on one thread here, a 500-step run 9.5
+
+
+def job_cost(scale: Scale, name: str) -> float:
+    """A job's work in Stage 2 steps, to start the longest first so that the workers finish
+    together (a DualAE step costs about a quarter of a Stage 2 step)."""
+    if name == "evaluators":
+        return EVALUATORS_COST
+    cost = run_plan(scale)[name][0].train.steps
+    return cost + STAGE1_PRESETS[scale.name].train.steps / 4 if name == "mean pooling" else cost
+
+
+def evaluation_tasks() -> list[tuple]:
+    """(row, run, guidance, settings, replications or None for the preset's) of every sampled row."""
+    two_way = Guidance("2way", 4.5)
+    tasks = [("VISTA-2way", "VISTA", two_way, ("styled", "transfer", "base"), None),
+             ("VISTA-3way", "VISTA", Guidance("3way", 4.5, 2.0), ("styled", "transfer", "base"), None),
+             (NO_STYLE_ROW, "VISTA", Guidance("3way", 4.5, 0.0), ("styled", "transfer"), 1)]
+    tasks += [(f"ablation: {name}", name, two_way, ("styled", "transfer", "base"), 1) for name in ("none",) + ABLATIONS]
+    tasks += [(f"s_style={s_style:g}", "VISTA", Guidance("3way", 4.5, s_style), ("styled", "transfer"), 1)
+              for s_style in TABLE2_STYLE_SCALES]
+    return tasks
+
+
+def task_cost(task: tuple, replications: int) -> float:
+    """Sampling work of a task in 2-way batches (a 3-way batch runs three branches to 2-way's two)."""
+    _, _, guidance, which, reps = task
+    return (reps or replications) * len(which) * (1.5 if guidance.mode.startswith("3way") else 1.0)
+
+
+def evaluate_job(scale: Scale, tasks: list[tuple], device: str, threads: int | None) -> dict[str, dict]:
+    """Sample and score a share of the tasks; row -> {setting: {metric: (mean, half-width)}}."""
+    if threads:
+        torch.set_num_threads(threads)
+    config = evaluation_config(scale)
+    plan = run_plan(scale)
+    text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
+    evaluators = evaluators_for(scale, prepared_data(scale, plan["VISTA"][2], device), config.evaluator, device)
+    out = {}
+    for row, run, guidance, which, replications in tasks:
+        _, folder, stage1_checkpoint = plan[run]
+        data = prepared_data(scale, stage1_checkpoint, device)
+        model = load_vista(folder / "checkpoint.pt", device)
+        out[row] = evaluate_model(model, settings_for(scale, data, config), guidance, evaluators, text_encoder, data, config,
+                                  scale.seed, which=which, replications=replications)
+    return out
+
+
+def run_jobs(jobs: list[tuple], pool: ProcessPoolExecutor | None, threads: int | None) -> list:
+    """function(*args, threads) for each (function, args), started in order: in the pool's processes,
+    or here without one."""
+    if pool is None:
+        return [function(*args, None) for function, args in jobs]
+    futures = [pool.submit(function, *args, threads) for function, args in jobs]
+    return [future.result() for future in futures]
+
+
+def share(tasks: list[tuple], parts: int, replications: int) -> list[list[tuple]]:
+    """Tasks dealt into `parts` lists of near-equal cost, costliest first (greedy)."""
+    shares, costs = [[] for _ in range(parts)], [0.0] * parts
+    for task in sorted(tasks, key=lambda t: -task_cost(t, replications)):
+        lightest = int(np.argmin(costs))
+        shares[lightest].append(task)
+        costs[lightest] += task_cost(task, replications)
+    return [s for s in shares if s]
+
+
+def default_workers(device: str) -> int:
+    return 1 if device != "cpu" else max(1, min(2, os.cpu_count() or 1))
 
 
 def versions() -> dict:
-    import torch
     import numpy
     out = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}
     for name in ("sentence_transformers", "pyvista", "einops"):
@@ -83,32 +203,41 @@ def versions() -> dict:
     return out
 
 
-def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False) -> dict:
+def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False, workers: int | None = None) -> dict:
     start = time.perf_counter()
     config = evaluation_config(scale)
-    runs, run_seconds = train_runs(scale, device, progress)
-    trained = time.perf_counter()
-    data = runs["VISTA"][1]
+    workers = workers or default_workers(device)
+    threads = max(1, torch.get_num_threads() // workers) if workers > 1 else None
+    plan = run_plan(scale)
+    # Shared by every run, so made here before the workers start: the default DualAE, the tokens and
+    # Stage 2's training classifier. The evaluators train in the pool beside the runs.
+    data = prepared_data(scale, plan["VISTA"][2], device)
+    style_classifier(scale, data, STAGE2_PRESETS[scale.name].classifier, device)
+    jobs = {name: (train_job, (scale, name, device, progress and workers == 1)) for name in plan}  # one bar at a time
+    jobs["evaluators"] = (evaluators_job, (scale, device))
+    # One pool for training and sampling: its processes keep the tokens they prepared (_PREPARED).
+    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+    with pool or nullcontext():
+        run_seconds = {}
+        for seconds in run_jobs([jobs[name] for name in sorted(jobs, key=lambda n: -job_cost(scale, n))], pool, threads):
+            run_seconds.update(seconds)
+        evaluators_seconds = run_seconds.pop("evaluators")
+        trained = time.perf_counter()
+        if progress:
+            print(f"trained in {(trained - start) / 60:.1f} min: {run_seconds}", flush=True)
+        shares = share(evaluation_tasks(), workers, config.replications)
+        sampled = {}
+        for part in run_jobs([(evaluate_job, (scale, tasks, device)) for tasks in shares], pool, threads):
+            sampled.update(part)
+    evaluators = evaluators_for(scale, data, config.evaluator, device)  # trained in the pool: loads
     text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
-    evaluators = evaluators_for(scale, data, config.evaluator, device)
     settings = settings_for(scale, data, config)
-    two_way, three_way = Guidance("2way", 4.5), Guidance("3way", 4.5, 2.0)
     evaluations = {"GT": ground_truth_scores(settings, evaluators, text_encoder, data, config.group)}
-    model = runs["VISTA"][0].inference_model
-    evaluations["VISTA-2way"] = evaluate_model(model, settings, two_way, evaluators, text_encoder, data, config, scale.seed)
-    evaluations["VISTA-3way"] = evaluate_model(model, settings, three_way, evaluators, text_encoder, data, config, scale.seed)
-    evaluations[NO_STYLE_ROW] = evaluate_model(model, settings, Guidance("3way", 4.5, 0.0), evaluators, text_encoder, data,
-                                               config, scale.seed, which=("styled", "transfer"), replications=1)
-    for name in ABLATIONS:
-        trainer, run_data = runs[name]
-        run_settings = settings if run_data is data else settings_for(scale, run_data, config)
-        evaluations[f"ablation: {name}"] = evaluate_model(trainer.inference_model, run_settings, two_way, evaluators, text_encoder,
-                                                          run_data, config, scale.seed, replications=1)
+    evaluations.update({task[0]: sampled[task[0]] for task in evaluation_tasks() if not task[0].startswith("s_style=")})
     table1 = {name: table1_row(result) for name, result in evaluations.items()}
     table2 = []
     for s_style in TABLE2_STYLE_SCALES:
-        result = evaluate_model(model, settings, Guidance("3way", 4.5, s_style), evaluators, text_encoder, data, config,
-                                scale.seed, which=("styled", "transfer"), replications=1)
+        result = sampled[f"s_style={s_style:g}"]
         row = table1_row(result)
         table2.append({"s_style": s_style, "styled_sra": row["styled_sra"], "styled_rp3": rp3(result["styled"]),
                        "styled_fid": row["styled_fid"], "transfer_sra": row["transfer_sra"], "transfer_rp3": row["transfer_rp3"],
@@ -116,10 +245,12 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     results = {
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
         "samples": {name: len(s.texts) for name, s in settings.items()}, "replications": config.replications,
+        "steps": {"VISTA": plan["VISTA"][0].train.steps, "ablations": ABLATION_STEPS[scale.name]},
         "evaluators": evaluators.report, "table1": table1, "table2": table2, "details": evaluations,
         "targets": targets(table1, table2, evaluators.report), "versions": versions(),
+        "processes": {"workers": workers, "threads_each": threads or torch.get_num_threads()},
         "seconds": {"training": round(trained - start, 1), "total": round(time.perf_counter() - start, 1),
-                    "each_run_when_trained": run_seconds},
+                    "each_run_when_trained": run_seconds, "evaluators_in_this_call": evaluators_seconds},
         "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -167,8 +298,11 @@ def markdown(results: dict) -> str:
         if value is None:
             return "–"
         return f"{100 * value:.1f}" if percent else f"{value:.2f}"
+    steps = results["steps"]
     lines = [f"# minivista reproduction ({results['scale']} scale, seed {results['seed']}, {results['date']})", "",
-             f"Samples per setting: {results['samples']}; replications (VISTA rows): {results['replications']}.", "",
+             f"Samples per setting: {results['samples']}; replications (VISTA rows): {results['replications']}. "
+             f"VISTA trained {steps['VISTA']} Stage 2 steps; every ablation row, \"{REFERENCE_ROW}\" (the full method) "
+             f"included, {steps['ablations']}.", "",
              "## Table 1 analogue", "",
              "| row | styled SRA % | styled FID | transfer SRA % | transfer R-P3 % | transfer FID | transfer MPJPE cm | base FID | base R-P3 % |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -183,8 +317,10 @@ def markdown(results: dict) -> str:
                      f"{cell(row['transfer_sra'], True)} | {cell(row['transfer_rp3'], True)} | {cell(row['skating'])} |")
     lines += ["", "## Targets", ""] + [f"- {name}: {cell(value)}" for name, value in results["targets"].items()]
     each = ", ".join(f"{name} {value / 60:.1f}" for name, value in results["seconds"]["each_run_when_trained"].items())
+    processes = results["processes"]
     lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min ({results['seconds']['training'] / 60:.1f} min training "
-              f"in this call); each run's training when it was made, min: {each}; versions: {results['versions']}", ""]
+              f"in this call, {processes['workers']} worker processes of {processes['threads_each']} threads); each run's "
+              f"training when it was made, min: {each}; versions: {results['versions']}", ""]
     return "\n".join(lines)
 
 

@@ -133,7 +133,8 @@ def generate_features(model: VISTA, text_encoder: TextEncoder, texts: list[str],
             video = torch.from_numpy(reference.video_features)[None].to(device)
             tokens.append(model.style_token(model.pooled_video(video))[0])
     generator = torch.Generator(device).manual_seed(seed)
-    return [m.cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
+    # float(): under bf16 autocast (evaluation.py) the decoder's output is bf16
+    return [m.float().cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
 
 
 def features_to_motion(features: torch.Tensor, normalizer) -> np.ndarray:

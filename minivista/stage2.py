@@ -49,7 +49,7 @@ from .vista import VISTA, VISTA_PRESETS, VISTAConfig
 @dataclass(frozen=True)
 class Stage2Config:
     vista: VISTAConfig = field(default_factory=VISTAConfig)
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1000, lr=5e-4, ema_decay=0.995))
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1000, lr=5e-4, ema_decay=0.995, precision="auto"))
     content_batch: int = 16            # content clips per step (passes 1 and 3)
     style_batch: int = 16              # style clips per step (pass 2)
     text_encoder: str = "minilm"       # frozen text encoder (text.py)
@@ -69,12 +69,14 @@ class Stage2Config:
 
 
 STAGE2_PRESETS = {
-    "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=TrainConfig(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
+    "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=TrainConfig(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30,
+                                                                             precision="auto"),
                        content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16)),
     "small": Stage2Config(vista=VISTA_PRESETS["small"]),
     # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
     "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
-                          train=TrainConfig(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),
+                          train=TrainConfig(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000,
+                                                             precision="auto")),
 }
 
 
@@ -211,7 +213,8 @@ def diffusion_pass(model: VISTA, batch: dict, text, style_token, generator=None)
     context = model.context(corrupted, valid, text, style_token)           # (B, L, W)
     rows = masked.nonzero(as_tuple=True)
     late = model.config.style_routing == "late"
-    out = model.diffmlp(tokens[rows], context[rows], style_token[rows[0]] if late else None, generator=generator)
+    out = model.diffmlp(tokens[rows], context[rows], style_token if late else None, generator=generator,
+                        style_index=rows[0] if late else None)                 # a masked row's clip: rows[0]
     predicted = tokens.clone()
     predicted[rows] = out["x0"]
     return {"loss": out["loss"], "x0": predicted, "masked": masked, "context": context, "rows": rows}
@@ -221,7 +224,8 @@ def styled_x0(model: VISTA, batch: dict, context, rows, style_token, source=None
     """One-step x̂_0 at `rows` (noising `source`, default the clean tokens) merged into the clean tokens."""
     late = model.config.style_routing == "late"
     source = batch["tokens"] if source is None else source
-    x0 = model.diffmlp.one_step_x0(source[rows], context[rows], style_token[rows[0]] if late else None, generator=generator)
+    x0 = model.diffmlp.one_step_x0(source[rows], context[rows], style_token if late else None, generator=generator,
+                                   style_index=rows[0] if late else None)
     merged = batch["tokens"].clone()
     merged[rows] = x0
     return merged, x0

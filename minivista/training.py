@@ -63,7 +63,7 @@ def native_bf16(device: torch.device) -> bool:
 def resolve_precision(precision: str, device: torch.device) -> str:
     """"fp32" or "bf16" for a run. bf16 autocast runs convolutions and matrix products in bf16
     (1.6x faster for the DualAE on this repository's AMX CPU); weights, optimiser state, EMA and
-    every loss stay fp32, and evaluation always runs in fp32."""
+    every loss stay fp32. Evaluation samples under its own `EvaluationConfig.precision` and scores in fp32."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if precision == "auto":

@@ -152,6 +152,22 @@ def test_diffmlp_loss_weights_and_learns():
     assert not torch.allclose(loss_of(target, None), loss_of(garbage, None))
 
 
+def test_distinct_style_tokens_with_an_index_equal_one_token_per_row():
+    """Training passes a clip's style once with each row's index; it must equal the per-row form."""
+    torch.manual_seed(0)
+    mlp = small_mlp()
+    for parameter in mlp.parameters():  # away from the zero init, so that the style matters
+        torch.nn.init.normal_(parameter, std=0.3)
+    x, t, z = torch.randn(7, 6), torch.randint(0, 100, (7,)), torch.randn(7, 10)
+    styles, index = torch.randn(3, 5), torch.tensor([0, 0, 1, 2, 2, 2, 1])
+    per_row = mlp.net(x, t, z, styles[index])
+    assert torch.allclose(mlp.net(x, t, z, styles, index), per_row, atol=1e-5)
+    assert not torch.allclose(mlp.net(x, t, z, styles[torch.tensor([1, 0, 1, 2, 2, 2, 1])]), per_row, atol=1e-3)
+    draws = [mlp(x, z, s, generator=torch.Generator().manual_seed(3), style_index=i)
+             for s, i in ((styles, index), (styles[index], None))]
+    assert torch.allclose(draws[0]["loss"], draws[1]["loss"], atol=1e-5) and torch.allclose(draws[0]["x0"], draws[1]["x0"], atol=1e-4)
+
+
 def test_diffmlp_needs_a_style_token_when_routing_late():
     mlp = small_mlp()
     with pytest.raises(ValueError, match="style token"):

@@ -26,8 +26,8 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     main(["reproduce", "--scale", "ci", "--out", str(out)])
     results = json.loads((out / "results.json").read_text())
     keys = {"styled_sra", "styled_fid", "transfer_sra", "transfer_rp3", "transfer_fid", "transfer_mpjpe_cm", "base_fid", "base_rp3"}
-    rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: no cycle", "ablation: mean pooling", "ablation: early fusion",
-            "ablation: no schedule"}
+    rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: none", "ablation: no cycle", "ablation: mean pooling",
+            "ablation: early fusion", "ablation: no schedule"}
     assert set(results["table1"]) == rows
     for name, row in results["table1"].items():
         assert set(row) == keys
@@ -38,7 +38,8 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert set(results["table2"][0]) == {"s_style", "styled_sra", "styled_rp3", "styled_fid", "transfer_sra", "transfer_rp3", "skating"}
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
     trained = results["seconds"]["each_run_when_trained"]  # every run, cached or not, with what it took
-    assert set(trained) == {"VISTA", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion", "no schedule"}
+    assert set(trained) == {"VISTA", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion", "no schedule"}
+    assert results["steps"] == {"VISTA": 60, "ablations": 30} and results["processes"]["workers"] == 2
     assert all(value > 0 for value in trained.values())
     assert (out / "results.md").read_text().startswith("# minivista reproduction")
     assert (out / "table2_sweep.png").stat().st_size > 1000
@@ -54,3 +55,29 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
 def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m minivista train"):
         main(["evaluate", "--scale", "ci", "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "r.json")])
+
+
+def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
+    from dataclasses import replace
+    from minivista.config import get_scale
+    from minivista.reproduce import ABLATION_STEPS, run_plan
+    scale = get_scale("ci")
+    plan = run_plan(scale)
+    vista, reference = plan["VISTA"][0], plan["none"][0]
+    assert reference.train.steps == ABLATION_STEPS["ci"] != vista.train.steps
+    assert reference == replace(vista, train=replace(vista.train, steps=ABLATION_STEPS["ci"]))
+    assert plan["no cycle"][0] == replace(reference, use_cycle_pass=False)
+    assert plan["early fusion"][0].vista == replace(reference.vista, style_routing="early")
+    assert plan["no schedule"][0].vista == replace(reference.vista, weight_schedule=False)
+    assert plan["mean pooling"][0] == reference and "mean-pooling" in str(plan["mean pooling"][2])
+    assert len({folder for _, folder, _ in plan.values()}) == len(plan)  # no two runs share a folder
+
+
+def test_evaluation_tasks_are_dealt_once_each_into_balanced_shares():
+    from minivista.reproduce import evaluation_tasks, share, task_cost
+    tasks = evaluation_tasks()
+    shares = share(tasks, 2, replications=3)
+    assert sorted(t[0] for part in shares for t in part) == sorted(t[0] for t in tasks)
+    costs = [sum(task_cost(t, 3) for t in part) for part in shares]
+    assert max(costs) - min(costs) <= max(task_cost(t, 3) for t in tasks)
+    assert share(tasks, 1, 3) == [sorted(tasks, key=lambda t: -task_cost(t, 3))]

@@ -11,7 +11,9 @@ from minivista.dualae import DualAE, DualAEConfig
 from minivista.guidance import Guidance
 from minivista.mar import MARConfig, MARTransformer, corrupt, iterative_unmask, masked_after, training_mask
 from minivista.stage2 import (Stage2Config, TermGuard, TokenClip, collate, condition_dropout, cycle_pass, stage2_step)
+from minivista.sampling import generate_features
 from minivista.style_classifier import StyleClassifier, StyleClassifierConfig
+from minivista.text import HashEncoder
 from minivista.training import TrainConfig, Trainer
 from minivista.vista import VISTA, VISTA_PRESETS, VISTAConfig, build_paper_vista
 
@@ -231,6 +233,18 @@ def test_a_short_training_run_lowers_the_loss(tmp_path):
     assert any("cycle/recovery" in h for h in history)
 
 
+def test_a_step_under_bf16_autocast_keeps_losses_and_gradients_fp32():
+    """The small preset trains Stage 2 in bf16 autocast (precision "auto" on a chip with bf16 units)."""
+    model, config = tiny_vista(), Stage2Config(vista=VISTA_CONFIG)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        losses = stage2_step(model, config, batches(), classifier(), TermGuard(), run_cycle=True,
+                             generator=torch.Generator().manual_seed(0))
+    assert all(torch.isfinite(v) and v.dtype == torch.float32 for v in losses.values())
+    losses["total"].backward()
+    gradients = [p.grad for p in model.parameters() if p.grad is not None]
+    assert len(gradients) > 20 and all(g.dtype == torch.float32 and torch.isfinite(g).all() for g in gradients)
+
+
 # ---------------------------------------------------------------------------------------------
 # Sampling
 # ---------------------------------------------------------------------------------------------
@@ -250,6 +264,15 @@ def test_sampling_is_reproducible_for_a_seed_and_has_the_asked_lengths(guidance)
     assert [m.shape for m in run[0]] == [(20, 67), (36, 67)]
     assert all(torch.equal(a, b) for a, b in zip(run[0], run[1]))
     assert not torch.equal(run[0][1], run[2][1])
+
+
+def test_generated_features_are_float32_under_bf16_autocast():
+    """Evaluation samples in bf16 autocast; the evaluators and metrics read float32 motions."""
+    model = trained_like()
+    encoder = HashEncoder(dim=12)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        features = generate_features(model, encoder, ["walk forward", "turn left"], [None, None], [40, 60], Guidance(), seed=0)
+    assert [f.dtype for f in features] == [torch.float32] * 2 and [f.shape for f in features] == [(40, 67), (60, 67)]
 
 
 def test_sampling_rejects_lengths_out_of_range():
