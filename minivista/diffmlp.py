@@ -101,12 +101,12 @@ class DiffMLP(nn.Module):
         multiplier = self.config.batch_multiplier
         targets = repeat(target, "n c -> (m n) c", m=multiplier)
         contexts = repeat(context, "n z -> (m n) z", m=multiplier)
-        if style_index is not None:  # the distinct tokens stay as they are; each draw points at its row's
-            styles, style_rows = style_token, repeat(style_index, "n -> (m n)", m=multiplier)
-        else:
-            styles, style_rows = repeat(style_token, "n s -> (m n) s", m=multiplier) if style_token is not None else None, None
+        if style_token is not None and style_index is None:  # one token per row
+            style_index = torch.arange(len(style_token), device=style_token.device)
+        # The tokens are not repeated: each of a row's draws points at the row's token (adaln.py).
+        style_rows = repeat(style_index, "n -> (m n)", m=multiplier) if style_index is not None else None
         index, noise, x_t = self.train_diffusion.training_terms(targets, generator)
-        epsilon = self.net(x_t, index, contexts, styles, style_rows)
+        epsilon = self.net(x_t, index, contexts, style_token, style_rows)
         per_token = (epsilon - noise).pow(2).mean(-1)                       # (M N,)
         weights = torch.ones(len(target), device=target.device) if weight is None else weight.float()
         weights = repeat(weights, "n -> (m n)", m=multiplier)

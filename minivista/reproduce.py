@@ -15,7 +15,7 @@ Outputs: results.json, results.md and two plots in --out, with seeds, sample cou
 versions and wall time.
 
 On a CPU the runs and the evaluators train, and then the rows are sampled, in `workers` processes of
-cores / workers threads each: two single-thread processes do 1.2-1.4x the work of one process on
+cores / workers threads each: two single-thread processes do 1.2x the work of one process on
 two threads, because these small matrices keep a second thread only partly busy.
 """
 
@@ -96,10 +96,8 @@ def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
     return _PREPARED[key]
 
 
-def train_job(scale: Scale, name: str, device: str, progress: bool, threads: int | None) -> dict[str, float]:
+def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str, float]:
     """Train one run of the plan (and, for mean pooling, its DualAE); its training seconds by name."""
-    if threads:
-        torch.set_num_threads(threads)
     config, out, stage1_checkpoint = run_plan(scale)[name]
     seconds = {}
     if name == "mean pooling":
@@ -112,10 +110,8 @@ def train_job(scale: Scale, name: str, device: str, progress: bool, threads: int
     return seconds
 
 
-def evaluators_job(scale: Scale, device: str, threads: int | None) -> dict[str, float]:
+def evaluators_job(scale: Scale, device: str) -> dict[str, float]:
     """Train (or load the cached) evaluators beside the runs; the seconds it took."""
-    if threads:
-        torch.set_num_threads(threads)
     start = time.perf_counter()
     evaluators_for(scale, prepared_data(scale, run_plan(scale)["VISTA"][2], device), evaluation_config(scale).evaluator, device)
     return {"evaluators": round(time.perf_counter() - start, 1)}
@@ -151,30 +147,31 @@ def task_cost(task: tuple, replications: int) -> float:
     return (reps or replications) * len(which) * (1.5 if guidance.mode.startswith("3way") else 1.0)
 
 
-def evaluate_job(scale: Scale, tasks: list[tuple], device: str, threads: int | None) -> dict[str, dict]:
+def evaluate_job(scale: Scale, tasks: list[tuple], device: str) -> dict[str, dict]:
     """Sample and score a share of the tasks; row -> {setting: {metric: (mean, half-width)}}."""
-    if threads:
-        torch.set_num_threads(threads)
     config = evaluation_config(scale)
     plan = run_plan(scale)
     text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
     evaluators = evaluators_for(scale, prepared_data(scale, plan["VISTA"][2], device), config.evaluator, device)
-    out = {}
+    models, settings, out = {}, {}, {}  # each run loaded, and each DualAE's prompts drawn, once per job
     for row, run, guidance, which, replications in tasks:
         _, folder, stage1_checkpoint = plan[run]
         data = prepared_data(scale, stage1_checkpoint, device)
-        model = load_vista(folder / "checkpoint.pt", device)
-        out[row] = evaluate_model(model, settings_for(scale, data, config), guidance, evaluators, text_encoder, data, config,
+        if run not in models:
+            models[run] = load_vista(folder / "checkpoint.pt", device)
+        if stage1_checkpoint not in settings:
+            settings[stage1_checkpoint] = settings_for(scale, data, config)
+        out[row] = evaluate_model(models[run], settings[stage1_checkpoint], guidance, evaluators, text_encoder, data, config,
                                   scale.seed, which=which, replications=replications)
     return out
 
 
-def run_jobs(jobs: list[tuple], pool: ProcessPoolExecutor | None, threads: int | None) -> list:
-    """function(*args, threads) for each (function, args), started in order: in the pool's processes,
-    or here without one."""
+def run_jobs(jobs: list[tuple], pool: ProcessPoolExecutor | None) -> list:
+    """function(*args) for each (function, args), started in order: in the pool's processes, or here
+    without one."""
     if pool is None:
-        return [function(*args, None) for function, args in jobs]
-    futures = [pool.submit(function, *args, threads) for function, args in jobs]
+        return [function(*args) for function, args in jobs]
+    futures = [pool.submit(function, *args) for function, args in jobs]
     return [future.result() for future in futures]
 
 
@@ -216,10 +213,11 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     jobs = {name: (train_job, (scale, name, device, progress and workers == 1)) for name in plan}  # one bar at a time
     jobs["evaluators"] = (evaluators_job, (scale, device))
     # One pool for training and sampling: its processes keep the tokens they prepared (_PREPARED).
-    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+    pool = (ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,))
+            if workers > 1 else None)
     with pool or nullcontext():
         run_seconds = {}
-        for seconds in run_jobs([jobs[name] for name in sorted(jobs, key=lambda n: -job_cost(scale, n))], pool, threads):
+        for seconds in run_jobs([jobs[name] for name in sorted(jobs, key=lambda n: -job_cost(scale, n))], pool):
             run_seconds.update(seconds)
         evaluators_seconds = run_seconds.pop("evaluators")
         trained = time.perf_counter()
@@ -227,7 +225,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
             print(f"trained in {(trained - start) / 60:.1f} min: {run_seconds}", flush=True)
         shares = share(evaluation_tasks(), workers, config.replications)
         sampled = {}
-        for part in run_jobs([(evaluate_job, (scale, tasks, device)) for tasks in shares], pool, threads):
+        for part in run_jobs([(evaluate_job, (scale, tasks, device)) for tasks in shares], pool):
             sampled.update(part)
     evaluators = evaluators_for(scale, data, config.evaluator, device)  # trained in the pool: loads
     text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
