@@ -187,7 +187,7 @@ def evaluate_job(args) -> dict:
     from .evaluation import evaluate_model, evaluation_config, evaluators_for, settings_for
     from .guidance import Guidance
     from .io import atomic_write_json
-    from .reproduce import _plain
+    from .reproduce import _plain, spearman, table2_row
     from dataclasses import asdict
 
     from .stage2 import prepare_data, run_dir, stage1_model
@@ -203,13 +203,26 @@ def evaluate_job(args) -> dict:
         raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
                          "it was trained on other data; pass the scale it was trained at, or train again")
     evaluators = evaluators_for(scale, data, config.evaluator, args.device)
-    guidance = Guidance(args.cfg, args.s_text, args.s_style)
+    settings = settings_for(scale, data, config)
     start = time.perf_counter()
-    result = evaluate_model(model, settings_for(scale, data, config), guidance, evaluators, text_encoder, data, config, args.seed)
-    output = {"checkpoint": str(checkpoint), "guidance": asdict(guidance),
-              "seed": args.seed, "replications": config.replications, "evaluators": evaluators.report,
-              "seconds": round(time.perf_counter() - start, 1),
-              **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}}
+    output = {"checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
+    if args.s_style_sweep:
+        # Table 2 for this checkpoint: 3-way at --s-text, one replication per point as in `reproduce`
+        table2 = [table2_row(s_style, evaluate_model(model, settings, Guidance("3way", args.s_text, s_style), evaluators,
+                                                     text_encoder, data, config, args.seed, which=("styled", "transfer"),
+                                                     replications=1))
+                  for s_style in args.s_style_sweep]
+        scales = [row["s_style"] for row in table2]
+        columns = {name: [row[name] for row in table2] for name in ("styled_sra", "styled_rp3", "transfer_sra", "transfer_rp3")}
+        output.update({"s_text": args.s_text, "replications": 1, "table2": table2,
+                       "spearman": {name: spearman(scales, values) if None not in values else None  # R-P3 needs 32 prompts
+                                    for name, values in columns.items()}})
+    else:
+        guidance = Guidance(args.cfg, args.s_text, args.s_style)
+        result = evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config, args.seed)
+        output.update({"guidance": asdict(guidance), "replications": config.replications,
+                       **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}})
+    output["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_json(args.out, _plain(output))
     print(json.dumps(_plain({k: v for k, v in output.items() if "per_style" not in k}), indent=1))
     print(f"results: {args.out}")
@@ -240,6 +253,16 @@ def link_world_job(args) -> dict:
     summary = link_world(args.humanml3d, args.style100, world_dir(scale), styles)
     print(f"world: {world_dir(scale)} ({len(summary['styles'])} styles, {summary['counts']['style']} style clips)")
     return summary
+
+
+def style_scales(text: str) -> list[float]:
+    try:
+        scales = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers, e.g. 1,2,3,4,5") from None
+    if len(scales) < 2 or any(not np.isfinite(s) or s < 0 for s in scales):
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least two finite scales >= 0, e.g. 1,2,3,4,5")
+    return scales
 
 
 def main(argv=None) -> None:
@@ -287,6 +310,8 @@ def main(argv=None) -> None:
     evaluate.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
     evaluate.add_argument("--s-text", type=float, default=SAMPLE_DEFAULTS["s_text"])
     evaluate.add_argument("--s-style", type=float, default=SAMPLE_DEFAULTS["s_style"])
+    evaluate.add_argument("--s-style-sweep", type=style_scales, default=None, metavar="S,S,...",
+                          help="instead: the Table 2 sweep, 3-way at --s-text over these s_style (e.g. 1,2,3,4,5)")
     evaluate.add_argument("--device", default="cpu")
     evaluate.add_argument("--out", type=Path, default=Path("results.json"))
     reproduce = commands.add_parser("reproduce", help="train what is missing, evaluate, write the Table 1 and 2 analogues")

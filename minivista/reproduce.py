@@ -233,13 +233,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     evaluations = {"GT": ground_truth_scores(settings, evaluators, text_encoder, data, config.group)}
     evaluations.update({task[0]: sampled[task[0]] for task in evaluation_tasks() if not task[0].startswith("s_style=")})
     table1 = {name: table1_row(result) for name, result in evaluations.items()}
-    table2 = []
-    for s_style in TABLE2_STYLE_SCALES:
-        result = sampled[f"s_style={s_style:g}"]
-        row = table1_row(result)
-        table2.append({"s_style": s_style, "styled_sra": row["styled_sra"], "styled_rp3": rp3(result["styled"]),
-                       "styled_fid": row["styled_fid"], "transfer_sra": row["transfer_sra"], "transfer_rp3": row["transfer_rp3"],
-                       "skating": result["transfer"]["skating"][0]})
+    table2 = [table2_row(s_style, sampled[f"s_style={s_style:g}"]) for s_style in TABLE2_STYLE_SCALES]
     results = {
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
         "samples": {name: len(s.texts) for name, s in settings.items()}, "replications": config.replications,
@@ -258,13 +252,37 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     return results
 
 
+def table2_row(s_style: float, result: dict) -> dict:
+    """One row of the Table 2 analogue from a 3-way evaluation at this s_style."""
+    row = table1_row(result)
+    return {"s_style": s_style, "styled_sra": row["styled_sra"], "styled_rp3": rp3(result["styled"]),
+            "styled_fid": row["styled_fid"], "transfer_sra": row["transfer_sra"], "transfer_rp3": row["transfer_rp3"],
+            "skating": result["transfer"]["skating"][0]}
+
+
 def rp3(summary: dict):
     return summary["r_precision"][2][0] if "r_precision" in summary else None
 
 
+def average_ranks(values) -> np.ndarray:
+    """Ranks 1..n, tied values sharing the mean of their ranks: (96.9, 97.9, 97.9) -> (1, 2.5, 2.5).
+    Values are compared to 9 decimals, so that fractions averaged in a different order still tie."""
+    values = np.round(np.asarray(values, dtype=float), 9)
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values))
+    ranks[order] = np.arange(1, len(values) + 1)
+    for value in np.unique(values):
+        ranks[values == value] = ranks[values == value].mean()
+    return ranks
+
+
 def spearman(x, y) -> float:
-    rank = lambda v: np.argsort(np.argsort(v))  # noqa: E731
-    return float(np.corrcoef(rank(np.asarray(x)), rank(np.asarray(y)))[0, 1])
+    """Spearman's ρ: the Pearson correlation of the average ranks. Breaking ties by position
+    instead would read a saturated, flat run of values as a rising one."""
+    x_ranks, y_ranks = average_ranks(x), average_ranks(y)
+    if x_ranks.std() == 0 or y_ranks.std() == 0:
+        return float("nan")  # all tied: no order to correlate
+    return float(np.corrcoef(x_ranks, y_ranks)[0, 1])
 
 
 def targets(table1: dict, table2: list, report: dict) -> dict:
@@ -287,7 +305,9 @@ def _plain(value):
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     if isinstance(value, (np.floating, np.integer)):
-        return value.item()
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # strict JSON has no NaN: a value that could not be measured is null
     return value
 
 

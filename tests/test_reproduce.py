@@ -7,6 +7,7 @@ fills both tables. What it checks is the shape and sanity of the results, not th
 
 import json
 
+import numpy as np
 import pytest
 
 from minivista.__main__ import main
@@ -51,6 +52,22 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert {"styled/sra", "styled/fid", "transfer/mpjpe_cm", "base/fid", "base/r_precision"} <= set(single)
     assert len(single["styled/fid"]) == 2          # mean and 95% half-width
 
+    swept = tmp_path / "sweep.json"
+    main(["evaluate", "--scale", "ci", "--s-style-sweep", "1,3,5", "--out", str(swept)])
+    sweep = json.loads(swept.read_text())
+    assert [row["s_style"] for row in sweep["table2"]] == [1, 3, 5]
+    assert set(sweep["table2"][0]) == set(results["table2"][0])
+    from minivista.reproduce import spearman
+    assert sweep["spearman"]["transfer_rp3"] == pytest.approx(
+        spearman([1, 3, 5], [row["transfer_rp3"] for row in sweep["table2"]]), nan_ok=True)
+
+
+def test_evaluate_refuses_a_malformed_style_sweep(capsys):
+    for text in ("1,two,3", "2", "1,-1"):
+        with pytest.raises(SystemExit):
+            main(["evaluate", "--scale", "ci", "--s-style-sweep", text])
+        assert "--s-style-sweep" in capsys.readouterr().err
+
 
 def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m minivista train"):
@@ -81,3 +98,19 @@ def test_evaluation_tasks_are_dealt_once_each_into_balanced_shares():
     costs = [sum(task_cost(t, 3) for t in part) for part in shares]
     assert max(costs) - min(costs) <= max(task_cost(t, 3) for t in tasks)
     assert share(tasks, 1, 3) == [sorted(tasks, key=lambda t: -task_cost(t, 3))]
+
+
+def test_spearman_gives_tied_values_their_average_rank():
+    from minivista.reproduce import average_ranks, spearman
+    assert average_ranks([0.969, 0.979, 0.99, 0.979, 0.979]).tolist() == [1, 3, 5, 3, 3]
+    assert spearman([1, 2, 3, 4, 5], [10, 20, 30, 40, 50]) == pytest.approx(1.0)
+    assert spearman([1, 2, 3, 4, 5], [5, 4, 3, 2, 1]) == pytest.approx(-1.0)
+    # a saturated sweep: ranking ties by position would call this a perfect rise (1.0)
+    assert spearman([1, 2, 3, 4, 5], [0.896, 0.958, 0.979, 0.979, 0.99]) == pytest.approx(9.5 / 95 ** 0.5)
+    assert spearman([1, 2, 3], [0.1 + 0.2, 0.3, 0.4]) == pytest.approx(0.866, abs=1e-3)  # 0.1 + 0.2 ties 0.3
+    assert np.isnan(spearman([1, 2, 3], [0.99, 0.99, 0.99]))  # a flat sweep has no trend, rising or falling
+
+
+def test_results_write_an_unmeasurable_value_as_null():
+    from minivista.reproduce import _plain
+    assert _plain({"trend": np.float64("nan"), "rows": [np.float32(0.5), float("inf")]}) == {"trend": None, "rows": [0.5, None]}
