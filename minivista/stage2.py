@@ -46,10 +46,16 @@ from .video_features import backbone_key, feature_path, frozen_backbone, load_fe
 from .vista import VISTA, VISTA_PRESETS, VISTAConfig
 
 
+def stage2_training(**fields) -> TrainConfig:
+    """Stage 2's training settings: bf16 autocast where the chip has bf16 units ("auto"), 1.2x
+    faster steps here (benchmarks/bench_train.py --precision bf16), fp32 elsewhere."""
+    return TrainConfig(precision="auto", **fields)
+
+
 @dataclass(frozen=True)
 class Stage2Config:
     vista: VISTAConfig = field(default_factory=VISTAConfig)
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1000, lr=5e-4, ema_decay=0.995, precision="auto"))
+    train: TrainConfig = field(default_factory=lambda: stage2_training(steps=1000, lr=5e-4, ema_decay=0.995))
     content_batch: int = 16            # content clips per step (passes 1 and 3)
     style_batch: int = 16              # style clips per step (pass 2)
     text_encoder: str = "minilm"       # frozen text encoder (text.py)
@@ -69,14 +75,12 @@ class Stage2Config:
 
 
 STAGE2_PRESETS = {
-    "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=TrainConfig(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30,
-                                                                             precision="auto"),
+    "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16)),
     "small": Stage2Config(vista=VISTA_PRESETS["small"]),
     # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
     "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
-                          train=TrainConfig(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000,
-                                                             precision="auto")),
+                          train=stage2_training(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),
 }
 
 
