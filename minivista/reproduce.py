@@ -14,9 +14,11 @@ ablation rows at 2-way s = 4.5. Table 2: s_style 1..5 at s_text 4.5 (3-way).
 Outputs: results.json, results.md and two plots in --out, with seeds, sample counts, package
 versions and wall time.
 
-On a CPU the runs and the evaluators train, and then the rows are sampled, in `workers` processes of
+On a CPU the runs and the evaluators train, and the rows are sampled, in `workers` processes of
 cores / workers threads each: two single-thread processes do 1.2x the work of one process on
-two threads, because these small matrices keep a second thread only partly busy.
+two threads, because these small matrices keep a second thread only partly busy. One schedule
+holds all of it (`run_schedule`): a row is sampled as soon as its run and the evaluators are
+trained, so no worker waits idle for the other to finish the last training.
 """
 
 from __future__ import annotations
@@ -24,11 +26,12 @@ from __future__ import annotations
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from contextlib import nullcontext
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -46,10 +49,10 @@ ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
 REFERENCE_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
-# Stage 2 steps of every ablation run and of its reference: half the small preset's 1000 keeps the
-# whole reproduction within an hour on two cores, and a shorter run has not yet saturated SRA, so
-# what a switch costs still shows.
-ABLATION_STEPS = {"ci": 30, "small": 500}
+# Stage 2 steps of every ablation run and of its reference: 400 of the small preset's 1000 keeps the
+# whole reproduction within an hour on two cores with room for a slower day (at 500, with training
+# before sampling, it took 57.8 and 61.0 min), and a shorter run has not yet saturated SRA, so what a switch costs still shows.
+ABLATION_STEPS = {"ci": 30, "small": 400}
 
 
 def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
@@ -85,15 +88,20 @@ def run_plan(scale: Scale) -> dict[str, tuple[Stage2Config, Path, Path]]:
 # Work done in the worker processes
 # ---------------------------------------------------------------------------------------------
 
-_PREPARED: dict = {}  # (scale, Stage 1 checkpoint) -> Stage2Data: each process encodes a DualAE's tokens once
+_CACHE: dict = {}  # per process: each DualAE's tokens and prompts, the evaluators, each loaded run, made once
+
+
+def cached(key: tuple, make: Callable):
+    if key not in _CACHE:
+        _CACHE[key] = make()
+    return _CACHE[key]
 
 
 def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
-    key = (scale, str(stage1_checkpoint))
-    if key not in _PREPARED:
+    def make():
         dualae, features = stage1_model(scale, device, checkpoint=stage1_checkpoint)
-        _PREPARED[key] = prepare_data(scale, dualae, make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder), features)
-    return _PREPARED[key]
+        return prepare_data(scale, dualae, make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder), features)
+    return cached(("data", scale, str(stage1_checkpoint)), make)
 
 
 def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str, float]:
@@ -110,23 +118,30 @@ def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str,
     return seconds
 
 
+def shared_evaluators(scale: Scale, device: str):
+    """Trained (or loaded from their cache) on the default DualAE's ground truth."""
+    data = prepared_data(scale, run_plan(scale)["VISTA"][2], device)
+    return cached(("evaluators", scale), lambda: evaluators_for(scale, data, evaluation_config(scale).evaluator, device))
+
+
 def evaluators_job(scale: Scale, device: str) -> dict[str, float]:
-    """Train (or load the cached) evaluators beside the runs; the seconds it took."""
+    """Train the evaluators beside the runs; the seconds it took."""
     start = time.perf_counter()
-    evaluators_for(scale, prepared_data(scale, run_plan(scale)["VISTA"][2], device), evaluation_config(scale).evaluator, device)
+    shared_evaluators(scale, device)
     return {"evaluators": round(time.perf_counter() - start, 1)}
 
 
-EVALUATORS_COST = 650  # the evaluators' training in Stage 2 steps: 10.5 min on one thread here, a 500-step run 9.5
-
-
-def job_cost(scale: Scale, name: str) -> float:
-    """A job's work in Stage 2 steps, to start the longest first so that the workers finish
-    together (a DualAE step costs about a quarter of a Stage 2 step)."""
-    if name == "evaluators":
-        return EVALUATORS_COST
-    cost = run_plan(scale)[name][0].train.steps
-    return cost + STAGE1_PRESETS[scale.name].train.steps / 4 if name == "mean pooling" else cost
+def sample_job(scale: Scale, task: tuple, device: str) -> dict:
+    """Sample and score one row of the tables: {setting: {metric: (mean, half-width)}}."""
+    row, run, guidance, which, replications = task
+    config = evaluation_config(scale)
+    _, folder, stage1_checkpoint = run_plan(scale)[run]
+    data = prepared_data(scale, stage1_checkpoint, device)
+    settings = cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, config))
+    model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
+    text_encoder = cached(("text encoder",), lambda: make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder))
+    return evaluate_model(model, settings, guidance, shared_evaluators(scale, device), text_encoder, data, config, scale.seed,
+                          which=which, replications=replications)
 
 
 def evaluation_tasks() -> list[tuple]:
@@ -141,48 +156,80 @@ def evaluation_tasks() -> list[tuple]:
     return tasks
 
 
-def task_cost(task: tuple, replications: int) -> float:
-    """Sampling work of a task in 2-way batches (a 3-way batch runs three branches to 2-way's two)."""
+# ---------------------------------------------------------------------------------------------
+# One schedule for training and sampling
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Job:
+    function: Callable
+    args: tuple
+    cost: float                        # its work, in Stage 2 steps of the full method on one thread
+    needs: tuple = ()                  # names of the jobs that must finish before it starts
+
+
+# Measured on one thread here (2026-12-13): a Stage 2 step of the full method 1.3 s, the evaluators
+# 640 s, sampling 96 prompts of one setting 20 s (2-way; 3-way runs three branches to two).
+EVALUATORS_COST = 500
+SAMPLING_COST = 16
+
+
+def sampling_cost(task: tuple, replications: int) -> float:
     _, _, guidance, which, reps = task
-    return (reps or replications) * len(which) * (1.5 if guidance.mode.startswith("3way") else 1.0)
+    return SAMPLING_COST * (reps or replications) * len(which) * (1.5 if guidance.mode.startswith("3way") else 1.0)
 
 
-def evaluate_job(scale: Scale, tasks: list[tuple], device: str) -> dict[str, dict]:
-    """Sample and score a share of the tasks; row -> {setting: {metric: (mean, half-width)}}."""
-    config = evaluation_config(scale)
-    plan = run_plan(scale)
-    text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
-    evaluators = evaluators_for(scale, prepared_data(scale, plan["VISTA"][2], device), config.evaluator, device)
-    models, settings, out = {}, {}, {}  # each run loaded, and each DualAE's prompts drawn, once per job
-    for row, run, guidance, which, replications in tasks:
-        _, folder, stage1_checkpoint = plan[run]
-        data = prepared_data(scale, stage1_checkpoint, device)
-        if run not in models:
-            models[run] = load_vista(folder / "checkpoint.pt", device)
-        if stage1_checkpoint not in settings:
-            settings[stage1_checkpoint] = settings_for(scale, data, config)
-        out[row] = evaluate_model(models[run], settings[stage1_checkpoint], guidance, evaluators, text_encoder, data, config,
-                                  scale.seed, which=which, replications=replications)
-    return out
+def training_cost(scale: Scale, name: str) -> float:
+    """A run's Stage 2 steps (a DualAE step costs about a quarter of one)."""
+    cost = run_plan(scale)[name][0].train.steps
+    return cost + STAGE1_PRESETS[scale.name].train.steps / 4 if name == "mean pooling" else cost
 
 
-def run_jobs(jobs: list[tuple], pool: ProcessPoolExecutor | None) -> list:
-    """function(*args) for each (function, args), started in order: in the pool's processes, or here
-    without one."""
-    if pool is None:
-        return [function(*args) for function, args in jobs]
-    futures = [pool.submit(function, *args) for function, args in jobs]
-    return [future.result() for future in futures]
+def reproduction_jobs(scale: Scale, device: str, progress: bool, replications: int) -> dict[str, Job]:
+    """Every run, the evaluators, and each table row's sampling, which waits for its run and the evaluators."""
+    jobs = {name: Job(train_job, (scale, name, device, progress), training_cost(scale, name)) for name in run_plan(scale)}
+    jobs["evaluators"] = Job(evaluators_job, (scale, device), EVALUATORS_COST)
+    for task in evaluation_tasks():
+        jobs[f"sample {task[0]}"] = Job(sample_job, (scale, task, device), sampling_cost(task, replications),
+                                        needs=(task[1], "evaluators"))
+    return jobs
 
 
-def share(tasks: list[tuple], parts: int, replications: int) -> list[list[tuple]]:
-    """Tasks dealt into `parts` lists of near-equal cost, costliest first (greedy)."""
-    shares, costs = [[] for _ in range(parts)], [0.0] * parts
-    for task in sorted(tasks, key=lambda t: -task_cost(t, replications)):
-        lightest = int(np.argmin(costs))
-        shares[lightest].append(task)
-        costs[lightest] += task_cost(task, replications)
-    return [s for s in shares if s]
+def _run_here(function: Callable, *args) -> Future:
+    future = Future()
+    future.set_result(function(*args))
+    return future
+
+
+def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: int = 1,
+                 on_done: Callable | None = None) -> tuple[dict, dict]:
+    """Run every job, at most `workers` at once (in the pool's processes, or here one by one without
+    one); each job's result, and the seconds from the start at which it finished, by name.
+
+    Whenever a worker frees, the costliest job whose needs are done starts. Sampling a run thus
+    begins as soon as it and the evaluators are trained, and fills the time a worker would
+    otherwise sit idle while the other trains the last run."""
+    start = time.perf_counter()
+    unknown = {need for job in jobs.values() for need in job.needs} - set(jobs)
+    if unknown:
+        raise ValueError(f"jobs need {sorted(unknown)}, which are not in the schedule")
+    submit, workers = (pool.submit, workers) if pool is not None else (_run_here, 1)
+    waiting, running, results, finished_at = dict(jobs), {}, {}, {}
+    while waiting or running:
+        ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)),
+                       key=lambda name: -waiting[name].cost)
+        for name in ready[:workers - len(running)]:
+            job = waiting.pop(name)
+            running[submit(job.function, *job.args)] = name
+        if not running:
+            raise ValueError(f"jobs {sorted(waiting)} wait on each other")
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for future in done:
+            name = running.pop(future)
+            results[name], finished_at[name] = future.result(), round(time.perf_counter() - start, 1)
+            if on_done:
+                on_done(name, finished_at[name])
+    return results, finished_at
 
 
 def default_workers(device: str) -> int:
@@ -210,24 +257,20 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     # Stage 2's training classifier. The evaluators train in the pool beside the runs.
     data = prepared_data(scale, plan["VISTA"][2], device)
     style_classifier(scale, data, STAGE2_PRESETS[scale.name].classifier, device)
-    jobs = {name: (train_job, (scale, name, device, progress and workers == 1)) for name in plan}  # one bar at a time
-    jobs["evaluators"] = (evaluators_job, (scale, device))
-    # One pool for training and sampling: its processes keep the tokens they prepared (_PREPARED).
+    jobs = reproduction_jobs(scale, device, progress and workers == 1, config.replications)  # one bar at a time
+
+    def report(name, seconds):
+        if progress:
+            print(f"{seconds / 60:5.1f} min  {name} done", flush=True)
+    # One pool for training and sampling: its processes keep what they prepared (_CACHE).
     pool = (ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=torch.set_num_threads, initargs=(threads,))
             if workers > 1 else None)
+    scheduled = time.perf_counter() - start
     with pool or nullcontext():
-        run_seconds = {}
-        for seconds in run_jobs([jobs[name] for name in sorted(jobs, key=lambda n: -job_cost(scale, n))], pool):
-            run_seconds.update(seconds)
-        evaluators_seconds = run_seconds.pop("evaluators")
-        trained = time.perf_counter()
-        if progress:
-            print(f"trained in {(trained - start) / 60:.1f} min: {run_seconds}", flush=True)
-        shares = share(evaluation_tasks(), workers, config.replications)
-        sampled = {}
-        for part in run_jobs([(evaluate_job, (scale, tasks, device)) for tasks in shares], pool):
-            sampled.update(part)
-    evaluators = evaluators_for(scale, data, config.evaluator, device)  # trained in the pool: loads
+        done, finished_at = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
+    run_seconds = {name: seconds for run in plan for name, seconds in done[run].items()}
+    sampled = {task[0]: done[f"sample {task[0]}"] for task in evaluation_tasks()}
+    evaluators = shared_evaluators(scale, device)  # trained in the pool: loads
     text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
     settings = settings_for(scale, data, config)
     evaluations = {"GT": ground_truth_scores(settings, evaluators, text_encoder, data, config.group)}
@@ -241,8 +284,9 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
         "evaluators": evaluators.report, "table1": table1, "table2": table2, "details": evaluations,
         "targets": targets(table1, table2, evaluators.report), "versions": versions(),
         "processes": {"workers": workers, "threads_each": threads or torch.get_num_threads()},
-        "seconds": {"training": round(trained - start, 1), "total": round(time.perf_counter() - start, 1),
-                    "each_run_when_trained": run_seconds, "evaluators_in_this_call": evaluators_seconds},
+        "seconds": {"training": round(scheduled + max(finished_at[run] for run in plan), 1),
+                    "total": round(time.perf_counter() - start, 1), "each_run_when_trained": run_seconds,
+                    "evaluators_in_this_call": done["evaluators"]["evaluators"]},
         "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -336,8 +380,9 @@ def markdown(results: dict) -> str:
     lines += ["", "## Targets", ""] + [f"- {name}: {cell(value)}" for name, value in results["targets"].items()]
     each = ", ".join(f"{name} {value / 60:.1f}" for name, value in results["seconds"]["each_run_when_trained"].items())
     processes = results["processes"]
-    lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min ({results['seconds']['training'] / 60:.1f} min training "
-              f"in this call, {processes['workers']} worker processes of {processes['threads_each']} threads); each run's "
+    lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min (the last run trained by {results['seconds']['training'] / 60:.1f} "
+              f"min, sampling the finished runs beside it; {processes['workers']} worker processes of {processes['threads_each']} "
+              f"threads); each run's "
               f"training when it was made, min: {each}; versions: {results['versions']}", ""]
     return "\n".join(lines)
 

@@ -6,6 +6,8 @@ fills both tables. What it checks is the shape and sanity of the results, not th
 """
 
 import json
+import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -90,14 +92,57 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     assert len({folder for _, folder, _ in plan.values()}) == len(plan)  # no two runs share a folder
 
 
-def test_evaluation_tasks_are_dealt_once_each_into_balanced_shares():
-    from minivista.reproduce import evaluation_tasks, share, task_cost
-    tasks = evaluation_tasks()
-    shares = share(tasks, 2, replications=3)
-    assert sorted(t[0] for part in shares for t in part) == sorted(t[0] for t in tasks)
-    costs = [sum(task_cost(t, 3) for t in part) for part in shares]
-    assert max(costs) - min(costs) <= max(task_cost(t, 3) for t in tasks)
-    assert share(tasks, 1, 3) == [sorted(tasks, key=lambda t: -task_cost(t, 3))]
+def _log_job(log, name, seconds):
+    log.append(("start", name))
+    time.sleep(seconds)
+    log.append(("end", name))
+    return name.upper()
+
+
+def test_schedule_starts_a_job_after_its_needs_and_the_costliest_ready_first():
+    from minivista.reproduce import Job, run_schedule
+    log = []
+    jobs = {"train a": Job(_log_job, (log, "train a", 0.2), cost=10), "train b": Job(_log_job, (log, "train b", 0.05), cost=5),
+            "train c": Job(_log_job, (log, "train c", 0.05), cost=4),
+            "sample a": Job(_log_job, (log, "sample a", 0.01), cost=1, needs=("train a", "train b")),
+            "sample c": Job(_log_job, (log, "sample c", 0.01), cost=2, needs=("train c",))}
+    with ThreadPoolExecutor(2) as pool:
+        results, finished_at = run_schedule(jobs, pool, workers=2)
+    assert results == {name: name.upper() for name in jobs} and set(finished_at) == set(jobs)
+    for name, job in jobs.items():
+        for need in job.needs:
+            assert log.index(("end", need)) < log.index(("start", name)), (need, name)
+    running = 0
+    for event, _ in log:
+        running += 1 if event == "start" else -1
+        assert running <= 2
+    assert [name for event, name in log if event == "start"][:2] == ["train a", "train b"]
+    assert log.index(("start", "sample c")) < log.index(("end", "train a"))  # sampling fills the wait for a long run
+
+    log.clear()
+    results, _ = run_schedule(jobs)  # no pool: one by one, here
+    assert [name for event, name in log if event == "start"] == ["train a", "train b", "train c", "sample c", "sample a"]
+
+
+def test_schedule_refuses_needs_it_cannot_meet():
+    from minivista.reproduce import Job, run_schedule
+    with pytest.raises(ValueError, match="not in the schedule"):
+        run_schedule({"sample": Job(print, (), 1, needs=("train",))})
+    with pytest.raises(ValueError, match="wait on each other"):
+        run_schedule({"a": Job(print, (), 1, needs=("b",)), "b": Job(print, (), 1, needs=("a",))})
+
+
+def test_every_table_row_is_sampled_once_after_its_run_and_the_evaluators():
+    from minivista.config import get_scale
+    from minivista.reproduce import evaluation_tasks, reproduction_jobs, run_plan
+    scale = get_scale("ci")
+    jobs = reproduction_jobs(scale, "cpu", progress=False, replications=1)
+    samples = {name: job for name, job in jobs.items() if name.startswith("sample ")}
+    assert sorted(samples) == sorted(f"sample {task[0]}" for task in evaluation_tasks())
+    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"evaluators"}
+    for task in evaluation_tasks():
+        assert set(samples[f"sample {task[0]}"].needs) == {task[1], "evaluators"}
+    assert jobs["mean pooling"].cost > jobs["none"].cost  # it trains a DualAE first
 
 
 def test_spearman_gives_tied_values_their_average_rank():
