@@ -137,6 +137,7 @@ def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Pa
     if data is None:
         data = load_data(scale, load_features(feature_path(scale, key), key))
     dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=backbone.config.width)
+    torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std, *video_statistics(data.style["train"]))
     discriminator = Discriminator(dualae_config)
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))

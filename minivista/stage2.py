@@ -365,6 +365,7 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
     vista_config = replace(config.vista, token_dim=dualae.config.latent_dim, text_dim=data.content["train"][0].text.shape[1],
                            pooled_dim=2 * dualae.config.latent_dim if dualae.config.pooling == "meanstd" else dualae.config.latent_dim,
                            style_dim=dualae.config.style_token_dim)
+    torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std)
     classifier, classifier_accuracy = style_classifier(scale, data, config.classifier, device)
     out = Path(out) if out else run_dir(scale, config=config, stage1=stage1_checkpoint)

@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
+import torch
 
 from minivista.__main__ import main
 
@@ -62,6 +63,28 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     from minivista.reproduce import spearman
     assert sweep["spearman"]["transfer_rp3"] == pytest.approx(
         spearman([1, 3, 5], [row["transfer_rp3"] for row in sweep["table2"]]), nan_ok=True)
+
+
+def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifacts, tmp_path):
+    """Each process's torch generator starts from a seed of its own, so a network built before
+    seeding differs from process to process (two 1000-step VISTAs of one seed did)."""
+    from dataclasses import replace
+    from minivista.config import get_scale
+    from minivista.stage1 import STAGE1_PRESETS, train_dualae
+    from minivista.stage2 import STAGE2_PRESETS, train_vista
+    main(["features", "--scale", "ci"])  # the world, its renders and features, when run alone
+    scale = get_scale("ci")
+    stage1, stage2 = STAGE1_PRESETS["ci"], STAGE2_PRESETS["ci"]
+    stage1 = replace(stage1, train=replace(stage1.train, steps=1))
+    stage2 = replace(stage2, train=replace(stage2.train, steps=1))
+    weights = {"stage1": [], "stage2": []}
+    for state in (1, 2):
+        torch.manual_seed(state)  # stands for whatever else this process drew before
+        weights["stage1"].append(train_dualae(scale, stage1, out=tmp_path / f"dualae-{state}")[0].model.state_dict())
+        torch.manual_seed(state)
+        weights["stage2"].append(train_vista(scale, stage2, out=tmp_path / f"vista-{state}")[0].model.state_dict())
+    for stage, (first, second) in weights.items():
+        assert all(torch.equal(first[name], second[name]) for name in first), stage
 
 
 def test_evaluate_refuses_a_malformed_style_sweep(capsys):
