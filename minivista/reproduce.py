@@ -51,7 +51,8 @@ NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
 # Stage 2 steps of every ablation run and of its reference: 400 of the small preset's 1000 keeps the
 # whole reproduction within an hour on two cores with room for a slower day (at 500, with training
-# before sampling, it took 57.8 and 61.0 min), and a shorter run has not yet saturated SRA, so what a switch costs still shows.
+# before sampling, it took 57.8 and 61.0 min), and a shorter run has not yet saturated SRA, so
+# what a switch costs still shows.
 ABLATION_STEPS = {"ci": 30, "small": 400}
 
 
