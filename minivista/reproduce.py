@@ -98,10 +98,14 @@ def cached(key: tuple, make: Callable):
     return _CACHE[key]
 
 
+def shared_text_encoder(scale: Scale):
+    return cached(("text encoder", scale.name), lambda: make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder))
+
+
 def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
     def make():
         dualae, features = stage1_model(scale, device, checkpoint=stage1_checkpoint)
-        return prepare_data(scale, dualae, make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder), features)
+        return prepare_data(scale, dualae, shared_text_encoder(scale), features)
     return cached(("data", scale, str(stage1_checkpoint)), make)
 
 
@@ -140,9 +144,8 @@ def sample_job(scale: Scale, task: tuple, device: str) -> dict:
     data = prepared_data(scale, stage1_checkpoint, device)
     settings = cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, config))
     model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
-    text_encoder = cached(("text encoder",), lambda: make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder))
-    return evaluate_model(model, settings, guidance, shared_evaluators(scale, device), text_encoder, data, config, scale.seed,
-                          which=which, replications=replications)
+    return evaluate_model(model, settings, guidance, shared_evaluators(scale, device), shared_text_encoder(scale), data, config,
+                          scale.seed, which=which, replications=replications)
 
 
 def evaluation_tasks() -> list[tuple]:
@@ -272,7 +275,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     run_seconds = {name: seconds for run in plan for name, seconds in done[run].items()}
     sampled = {task[0]: done[f"sample {task[0]}"] for task in evaluation_tasks()}
     evaluators = shared_evaluators(scale, device)  # trained in the pool: loads
-    text_encoder = make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder)
+    text_encoder = shared_text_encoder(scale)
     settings = settings_for(scale, data, config)
     evaluations = {"GT": ground_truth_scores(settings, evaluators, text_encoder, data, config.group)}
     evaluations.update({task[0]: sampled[task[0]] for task in evaluation_tasks() if not task[0].startswith("s_style=")})
