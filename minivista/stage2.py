@@ -266,23 +266,33 @@ def style_pass(model: VISTA, config: Stage2Config, batch: dict, classifier, guar
             "style_feature": guard(feature_loss)}
 
 
-def cycle_pass(model: VISTA, batch: dict, reference: dict, classifier, guard: TermGuard, generator=None) -> dict:
-    """Content tokens styled by an unpaired reference, then recovered with the null style."""
+def cycle_latents(model: VISTA, batch: dict, style_token, generator=None) -> dict:
+    """The cycle's forward half: content tokens styled by `style_token`, then recovered with the null style.
+
+    Returns the styled tokens merged into the clean ones (B, L, C), and at the masked `rows` the styled
+    x̂_0 and the recovered x̂_0 (M, C) that pass 3 compares with the content tokens.
+    """
     tokens, valid = batch["tokens"], batch["valid"]
-    style_token = model.style_token(reference["pooled_video"])             # (B, S), never dropped here
     null_style = torch.zeros_like(style_token)
     masked = training_mask(valid, generator)
     corrupted, _ = corrupt(tokens, masked, model.mar.mask_latent, generator)
     rows = masked.nonzero(as_tuple=True)
     styled_context = model.context(corrupted, valid, batch["text"], style_token)
-    pred_styled, _ = styled_x0(model, batch, styled_context, rows, style_token, generator=generator)
+    pred_styled, styled = styled_x0(model, batch, styled_context, rows, style_token, generator=generator)
     # Re-mask the same positions of the detached styled prediction; recover the content with null style.
     recover_input, _ = corrupt(pred_styled.detach(), masked, model.mar.mask_latent, generator)
     null_context = model.context(recover_input, valid, batch["text"], null_style)
     _, recovered = styled_x0(model, batch, null_context, rows, null_style, source=pred_styled.detach(), generator=generator)
-    recovery = F.mse_loss(recovered, tokens[rows])
+    return {"pred_styled": pred_styled, "styled": styled, "recovered": recovered, "rows": rows}
+
+
+def cycle_pass(model: VISTA, batch: dict, reference: dict, classifier, guard: TermGuard, generator=None) -> dict:
+    """Content tokens styled by an unpaired reference, then recovered with the null style."""
+    style_token = model.style_token(reference["pooled_video"])             # (B, S), never dropped here
+    cycle = cycle_latents(model, batch, style_token, generator)
+    recovery = F.mse_loss(cycle["recovered"], batch["tokens"][cycle["rows"]])
     reference_features = classifier.features(reference["motion"], reference["frames"])
-    feature_loss = F.mse_loss(classifier.features(model.decode(pred_styled), batch["frames"]), reference_features)
+    feature_loss = F.mse_loss(classifier.features(model.decode(cycle["pred_styled"]), batch["frames"]), reference_features)
     return {"recovery": guard(recovery), "style_feature": guard(feature_loss)}
 
 

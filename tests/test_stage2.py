@@ -10,7 +10,8 @@ from minivista.diffusion import DiffusionConfig
 from minivista.dualae import DualAE, DualAEConfig
 from minivista.guidance import Guidance
 from minivista.mar import MARConfig, MARTransformer, corrupt, iterative_unmask, masked_after, training_mask
-from minivista.stage2 import (Stage2Config, TermGuard, TokenClip, collate, condition_dropout, cycle_pass, stage2_step)
+from minivista.stage2 import (Stage2Config, TermGuard, TokenClip, collate, condition_dropout, cycle_latents, cycle_pass,
+                              stage2_step)
 from minivista.sampling import generate_features
 from minivista.style_classifier import StyleClassifier, StyleClassifierConfig
 from minivista.text import HashEncoder
@@ -195,6 +196,26 @@ def test_cycle_pass_detaches_the_styled_prediction():
     assert not styled_input.requires_grad            # clean tokens
     assert not recovery_input.requires_grad          # stopgrad(x̂_styled): the recovery cannot reach the styling step
     assert terms["recovery"].requires_grad and terms["style_feature"].requires_grad
+
+
+def test_the_cycle_is_blind_to_style_until_the_zero_initialised_style_modulations_learn():
+    """Why notebook 06's cycle/recovery starts equal for any style and then rises: only the style modulations see it."""
+    model = tiny_vista()
+    for name, p in model.diffmlp.named_parameters():
+        if "style_modulation" not in name:
+            torch.nn.init.normal_(p, std=0.1)
+    b = batches()
+    style_token = model.style_token(b["reference"]["pooled_video"])
+
+    def cycle(token):
+        out = cycle_latents(model, b["content"], token, torch.Generator().manual_seed(0))
+        return out["styled"], out["recovered"]
+    with torch.no_grad():
+        assert all(torch.equal(x, y) for x, y in zip(cycle(style_token), cycle(torch.zeros_like(style_token))))
+        for name, p in model.diffmlp.named_parameters():
+            if "style_modulation" in name:
+                torch.nn.init.normal_(p, std=0.1)
+        assert not torch.allclose(cycle(style_token)[0], cycle(torch.zeros_like(style_token))[0])
 
 
 def test_condition_dropout_proportions():
