@@ -187,7 +187,7 @@ def evaluate_job(args) -> dict:
     from .evaluation import evaluate_model, evaluation_config, evaluators_for, settings_for
     from .guidance import Guidance
     from .io import atomic_write_json
-    from .reproduce import _plain, spearman, table2_row
+    from .reproduce import _plain, table2_row, table2_spearman, table2_task
     from dataclasses import asdict
 
     from .stage2 import prepare_data, run_dir, stage1_model
@@ -207,16 +207,13 @@ def evaluate_job(args) -> dict:
     start = time.perf_counter()
     output = {"checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
     if args.s_style_sweep:
-        # Table 2 for this checkpoint: 3-way at --s-text, one replication per point as in `reproduce`
-        table2 = [table2_row(s_style, evaluate_model(model, settings, Guidance("3way", args.s_text, s_style), evaluators,
-                                                     text_encoder, data, config, args.seed, which=("styled", "transfer"),
-                                                     replications=1))
-                  for s_style in args.s_style_sweep]
-        scales = [row["s_style"] for row in table2]
-        columns = {name: [row[name] for row in table2] for name in ("styled_sra", "styled_rp3", "transfer_sra", "transfer_rp3")}
-        output.update({"s_text": args.s_text, "replications": 1, "table2": table2,
-                       "spearman": {name: spearman(scales, values) if None not in values else None  # R-P3 needs 32 prompts
-                                    for name, values in columns.items()}})
+        table2 = []  # Table 2 for this checkpoint, by `reproduce`'s recipe at --s-text
+        for s_style in args.s_style_sweep:
+            _, _, guidance, which, replications = table2_task(s_style, args.s_text)
+            table2.append(table2_row(s_style, evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config,
+                                                             args.seed, which=which, replications=replications)))
+        output.update({"s_text": args.s_text, "replications": replications, "table2": table2,
+                       "spearman": table2_spearman(table2)})
     else:
         guidance = Guidance(args.cfg, args.s_text, args.s_style)
         result = evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config, args.seed)

@@ -155,9 +155,12 @@ def evaluation_tasks() -> list[tuple]:
              ("VISTA-3way", "VISTA", Guidance("3way", 4.5, 2.0), ("styled", "transfer", "base"), None),
              (NO_STYLE_ROW, "VISTA", Guidance("3way", 4.5, 0.0), ("styled", "transfer"), 1)]
     tasks += [(f"ablation: {name}", name, two_way, ("styled", "transfer", "base"), 1) for name in ("none",) + ABLATIONS]
-    tasks += [(f"s_style={s_style:g}", "VISTA", Guidance("3way", 4.5, s_style), ("styled", "transfer"), 1)
-              for s_style in TABLE2_STYLE_SCALES]
-    return tasks
+    return tasks + [table2_task(s_style) for s_style in TABLE2_STYLE_SCALES]
+
+
+def table2_task(s_style: float, s_text: float = 4.5) -> tuple:
+    """Table 2's recipe at one s_style: 3-way at s_text, the styled and transfer settings, one replication."""
+    return (f"s_style={s_style:g}", "VISTA", Guidance("3way", s_text, s_style), ("styled", "transfer"), 1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -333,17 +336,22 @@ def spearman(x, y) -> float:
     return float(np.corrcoef(x_ranks, y_ranks)[0, 1])
 
 
+def table2_spearman(table2: list) -> dict:
+    """ρ against s_style of Table 2's SRA and R-P3 columns; None where a column has no value (R-P3 needs 32 prompts)."""
+    scales = [row["s_style"] for row in table2]
+    columns = {name: [row[name] for row in table2] for name in ("styled_sra", "styled_rp3", "transfer_sra", "transfer_rp3")}
+    return {name: spearman(scales, values) if None not in values else None for name, values in columns.items()}
+
+
 def targets(table1: dict, table2: list, report: dict) -> dict:
     """Issue 5's targets at the small scale, each with its value."""
-    sra = [row["styled_sra"] for row in table2]
-    precision = [row["styled_rp3"] for row in table2]
-    scales = [row["s_style"] for row in table2]
+    correlation = table2_spearman(table2)
     return {
         "gt_sra >= 0.95": report["style"]["ground_truth_sra"],
         "vista_2way_styled_sra >= 0.80": table1["VISTA-2way"]["styled_sra"],
         "vista_2way_transfer_sra >= 0.60": table1["VISTA-2way"]["transfer_sra"],
-        "spearman(sra, s_style) >= 0.9": spearman(scales, sra),
-        "spearman(rp3, s_style) < 0": spearman(scales, precision) if None not in precision else None,
+        "spearman(sra, s_style) >= 0.9": correlation["styled_sra"],
+        "spearman(rp3, s_style) < 0": correlation["styled_rp3"],
     }
 
 
