@@ -67,7 +67,7 @@ class Stage2Config:
     cycle_style_weight: float = 0.3    # of the style-feature term inside pass 3
     decoder_weight: float = 1.0        # SmoothL1 of decoded motion (decoder fine-tuning)
     style_feature_weight: float = 0.1  # style-feature MSE in pass 2
-    content_text_drop: float = 0.1     # pass 1: null text, so ε(0, 0) is learned on content too
+    content_text_drop: float = 0.0     # pass 1 null text: REFERENCE §5 gives it none, so ε(0, 0) is the style set's
     drop_both: float = 0.05            # pass 2 CFG dropout (REFERENCE §4)
     drop_text: float = 0.10
     drop_style: float = 0.10

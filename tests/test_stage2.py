@@ -10,8 +10,8 @@ from minivista.diffusion import DiffusionConfig
 from minivista.dualae import DualAE, DualAEConfig
 from minivista.guidance import Guidance
 from minivista.mar import MARConfig, MARTransformer, corrupt, iterative_unmask, masked_after, training_mask
-from minivista.stage2 import (Stage2Config, TermGuard, TokenClip, collate, condition_dropout, cycle_latents, cycle_pass,
-                              stage2_step)
+from minivista.stage2 import (Stage2Config, TermGuard, TokenClip, collate, condition_dropout, content_pass, cycle_latents,
+                              cycle_pass, stage2_step)
 from minivista.sampling import generate_features
 from minivista.style_classifier import StyleClassifier, StyleClassifierConfig
 from minivista.text import HashEncoder
@@ -216,6 +216,23 @@ def test_the_cycle_is_blind_to_style_until_the_zero_initialised_style_modulation
             if "style_modulation" in name:
                 torch.nn.init.normal_(p, std=0.1)
         assert not torch.allclose(cycle(style_token)[0], cycle(torch.zeros_like(style_token))[0])
+
+
+def test_pass_1_keeps_its_text_by_default_so_the_null_condition_is_learned_on_the_style_set():
+    model, batch = tiny_vista(), batches()["content"]
+    seen = []
+    original = model.context
+
+    def spy(tokens, valid, text, style_token):
+        seen.append(text)
+        return original(tokens, valid, text, style_token)
+    model.context = spy
+    assert Stage2Config().content_text_drop == 0
+    for drop in (0.0, 1.0):
+        content_pass(model, Stage2Config(vista=VISTA_CONFIG, content_text_drop=drop), batch, TermGuard(),
+                     torch.Generator().manual_seed(0))
+    kept, dropped = seen
+    assert torch.equal(kept, batch["text"]) and not dropped.any()
 
 
 def test_condition_dropout_proportions():
