@@ -61,8 +61,12 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert [row["s_style"] for row in sweep["table2"]] == [1, 3, 5]
     assert set(sweep["table2"][0]) == set(results["table2"][0])
     from minivista.reproduce import spearman
-    assert sweep["spearman"]["transfer_rp3"] == pytest.approx(
-        spearman([1, 3, 5], [row["transfer_rp3"] for row in sweep["table2"]]), nan_ok=True)
+    expected = spearman([1, 3, 5], [row["transfer_rp3"] for row in sweep["table2"]])
+    written = sweep["spearman"]["transfer_rp3"]
+    if np.isnan(expected):  # a flat column has no order; JSON has no NaN, so it is written as null
+        assert written is None
+    else:
+        assert written == pytest.approx(expected)
 
 
 def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifacts, tmp_path):
