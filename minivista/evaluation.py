@@ -190,25 +190,33 @@ def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, te
             for name, setting in settings.items()}
 
 
+def setting_guidance(name: str, guidance: Guidance) -> Guidance:
+    """The guidance a setting is sampled with: base has no style, so 3-way's style term is zero and
+    it is 2-way at s_text (the same samples, two branches instead of three)."""
+    return Guidance("2way", guidance.s_text) if name == "base" and guidance.mode.startswith("3way") else guidance
+
+
+def sample_setting(model, setting: Setting, guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
+                   data: Stage2Data, config: EvaluationConfig, seed: int, replication: int) -> dict:
+    """One replication of one setting, sampled from seed + 1000 · replication and scored: its metrics."""
+    device = next(model.parameters()).device
+    # bf16 sampling is 1.6-1.8x faster on this repository's AMX CPU and moved styled SRA and FID of
+    # 96 samples by at most 0.001; the evaluators then score the float32 motions.
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolve_precision(config.precision, device) == "bf16")
+    with autocast:
+        generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, guidance,
+                                      seed + 1000 * replication, device=str(device))
+    return score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication)
+
+
 def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
                    data: Stage2Data, config: EvaluationConfig, seed: int = 0, which=("styled", "transfer", "base"),
                    replications: int | None = None) -> dict:
     """{setting: {metric: (mean, half-width)}} over replications; base runs without style whatever the guidance."""
     replications = replications or config.replications
-    device = next(model.parameters()).device
-    # bf16 sampling is 1.6-1.8x faster on this repository's AMX CPU and moved styled SRA and FID of
-    # 96 samples by at most 0.001; the evaluators then score the float32 motions.
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolve_precision(config.precision, device) == "bf16")
-    runs: dict[str, list[dict]] = {name: [] for name in which}
-    for replication in range(replications):
-        for name in which:
-            setting = settings[name]
-            used = Guidance("2way", guidance.s_text) if name == "base" and guidance.mode.startswith("3way") else guidance
-            with autocast:
-                generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, used,
-                                              seed + 1000 * replication, device=str(device))
-            runs[name].append(score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication))
-    return {name: summarise(values) for name, values in runs.items()}
+    return {name: summarise([sample_setting(model, settings[name], setting_guidance(name, guidance), evaluators, text_encoder,
+                                            data, config, seed, replication) for replication in range(replications)])
+            for name in which}
 
 
 def summarise(runs: list[dict]) -> dict:

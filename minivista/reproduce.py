@@ -17,8 +17,10 @@ versions and wall time.
 On a CPU the runs and the evaluators train, and the rows are sampled, in `workers` processes of
 cores / workers threads each: two single-thread processes do 1.2x the work of one process on
 two threads, because these small matrices keep a second thread only partly busy. One schedule
-holds all of it (`run_schedule`): a row is sampled as soon as its run and the evaluators are
-trained, so no worker waits idle for the other to finish the last training.
+holds all of it (`run_schedule`), from Stage 2's training classifier that every run reads to the
+last sampling unit: a row's units are sampled as soon as its run and the evaluators are trained,
+so no worker waits idle for the other to finish the last training, and a unit two rows share is
+sampled once (`row_units`).
 """
 
 from __future__ import annotations
@@ -37,8 +39,8 @@ import numpy as np
 import torch
 
 from .config import Scale
-from .evaluation import (evaluate_model, evaluation_config, evaluators_for, ground_truth_scores, settings_for,
-                         table1_row)
+from .evaluation import (evaluation_config, evaluators_for, ground_truth_scores, sample_setting, setting_guidance,
+                         settings_for, summarise, table1_row)
 from .guidance import Guidance
 from .io import atomic_write_json, atomic_write_text
 from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
@@ -49,11 +51,11 @@ ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
 REFERENCE_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
-# Stage 2 steps of every ablation run and of its reference: 400 of the small preset's 1000 keeps the
-# whole reproduction within an hour on two cores with room for a slower day (at 500, with training
-# before sampling, it took 57.8 and 61.0 min), and a shorter run has not yet saturated SRA, so
-# what a switch costs still shows.
-ABLATION_STEPS = {"ci": 30, "small": 400}
+# Stage 2 steps of every ablation run and of its reference: 300 of the small preset's 1000 keeps the
+# whole reproduction within an hour on two cores on a slow day (at 400 it took 54.0 min, then 60.9
+# on a day when every step was 10% slower), and a shorter run has not yet saturated SRA, so what a
+# switch costs still shows.
+ABLATION_STEPS = {"ci": 30, "small": 300}
 
 
 def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
@@ -109,18 +111,43 @@ def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
     return cached(("data", scale, str(stage1_checkpoint)), make)
 
 
+def classifier_job(scale: Scale, device: str, threads: int) -> dict:
+    """Stage 2's training classifier, which every run reads, trained (or loaded) on `threads` threads.
+
+    Its weights depend on the thread count, so it trains on as many as a one-process run has: then
+    `python -m minivista train` and this pool read the same classifier. The DualAE's tokens depend
+    on it too, so they are made first, on this worker's own threads, as every other worker makes
+    them: a run's weights must not depend on which worker trained it."""
+    data = prepared_data(scale, run_plan(scale)["VISTA"][2], device)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        _, accuracy = style_classifier(scale, data, STAGE2_PRESETS[scale.name].classifier, device)
+    finally:
+        torch.set_num_threads(before)
+    return {"test_top1": accuracy}
+
+
+def mean_pooling_dualae_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
+    """The mean-pooling ablation's own DualAE (Stage 1): it needs neither the classifier nor a run."""
+    config, checkpoint = mean_pooling_stage1(scale)
+    trainer, _ = train_dualae(scale, config, out=checkpoint.parent, device=device, progress=progress)
+    return {"mean pooling (its DualAE)": round(trainer.seconds, 1)}
+
+
 def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str, float]:
-    """Train one run of the plan (and, for mean pooling, its DualAE); its training seconds by name."""
+    """Train one Stage 2 run of the plan; its training seconds by name."""
     config, out, stage1_checkpoint = run_plan(scale)[name]
-    seconds = {}
-    if name == "mean pooling":
-        dualae_trainer, _ = train_dualae(scale, mean_pooling_stage1(scale)[0], out=stage1_checkpoint.parent, device=device,
-                                       progress=progress)
-        seconds["mean pooling (its DualAE)"] = round(dualae_trainer.seconds, 1)
     trainer, _, _ = train_vista(scale, config, out=out, device=device, progress=progress, stage1_checkpoint=stage1_checkpoint,
                                 data=prepared_data(scale, stage1_checkpoint, device))
-    seconds[name] = round(trainer.seconds, 1)
-    return seconds
+    return {name: round(trainer.seconds, 1)}
+
+
+def data_and_settings(scale: Scale, run: str, device: str):
+    """A run's DualAE tokens and prompts, and the evaluation settings drawn from them."""
+    stage1_checkpoint = run_plan(scale)[run][2]
+    data = prepared_data(scale, stage1_checkpoint, device)
+    return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, evaluation_config(scale)))
 
 
 def shared_evaluators(scale: Scale, device: str):
@@ -129,23 +156,29 @@ def shared_evaluators(scale: Scale, device: str):
     return cached(("evaluators", scale), lambda: evaluators_for(scale, data, evaluation_config(scale).evaluator, device))
 
 
-def evaluators_job(scale: Scale, device: str) -> dict[str, float]:
-    """Train the evaluators beside the runs; the seconds it took."""
+def evaluators_job(scale: Scale, device: str) -> dict:
+    """Train the evaluators beside the runs: the seconds it took and their own held-out accuracy."""
     start = time.perf_counter()
-    shared_evaluators(scale, device)
-    return {"evaluators": round(time.perf_counter() - start, 1)}
+    evaluators = shared_evaluators(scale, device)
+    return {"seconds": round(time.perf_counter() - start, 1), "report": evaluators.report}
 
 
-def sample_job(scale: Scale, task: tuple, device: str) -> dict:
-    """Sample and score one row of the tables: {setting: {metric: (mean, half-width)}}."""
-    row, run, guidance, which, replications = task
-    config = evaluation_config(scale)
-    _, folder, stage1_checkpoint = run_plan(scale)[run]
-    data = prepared_data(scale, stage1_checkpoint, device)
-    settings = cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, config))
+def ground_truth_job(scale: Scale, device: str) -> dict:
+    """The GT row: every setting's metrics on its prompts' own held-out motions, and the sample counts."""
+    data, settings = data_and_settings(scale, "VISTA", device)
+    scores = ground_truth_scores(settings, shared_evaluators(scale, device), shared_text_encoder(scale), data,
+                                 evaluation_config(scale).group)
+    return {"scores": scores, "samples": {name: len(setting.texts) for name, setting in settings.items()}}
+
+
+def sample_job(scale: Scale, unit: tuple, device: str) -> dict:
+    """Sample and score one unit (run, guidance, setting, replication): that replication's metrics."""
+    run, guidance, setting, replication = unit
+    folder = run_plan(scale)[run][1]
+    data, settings = data_and_settings(scale, run, device)
     model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
-    return evaluate_model(model, settings, guidance, shared_evaluators(scale, device), shared_text_encoder(scale), data, config,
-                          scale.seed, which=which, replications=replications)
+    return sample_setting(model, settings[setting], guidance, shared_evaluators(scale, device), shared_text_encoder(scale), data,
+                          evaluation_config(scale), scale.seed, replication)
 
 
 def evaluation_tasks() -> list[tuple]:
@@ -163,6 +196,23 @@ def table2_task(s_style: float, s_text: float = 4.5) -> tuple:
     return (f"s_style={s_style:g}", "VISTA", Guidance("3way", s_text, s_style), ("styled", "transfer"), 1)
 
 
+def row_units(task: tuple, replications: int) -> dict[str, list[tuple]]:
+    """Each setting of a row -> its sampling units (run, guidance, setting, replication).
+
+    A unit is what `evaluate_model` samples for one setting and seed, so rows that share one share
+    its samples: VISTA-3way's base is VISTA-2way's (setting_guidance), and Table 2 at s_style 2 is
+    VISTA-3way's first replication. The schedule samples each unit once."""
+    _, run, guidance, which, reps = task
+    return {name: [(run, setting_guidance(name, guidance), name, replication) for replication in range(reps or replications)]
+            for name in which}
+
+
+def unit_name(unit: tuple) -> str:
+    run, guidance, setting, replication = unit
+    scales = f"{guidance.s_text:g}" + (f"/{guidance.s_style:g}" if guidance.mode.startswith("3way") else "")
+    return f"sample {run} {guidance.mode} {scales} {setting} #{replication}"
+
+
 # ---------------------------------------------------------------------------------------------
 # One schedule for training and sampling
 # ---------------------------------------------------------------------------------------------
@@ -176,29 +226,31 @@ class Job:
 
 
 # Measured on one thread here (2026-12-13): a Stage 2 step of the full method 1.3 s, the evaluators
-# 640 s, sampling 96 prompts of one setting 20 s (2-way; 3-way runs three branches to two).
+# 640 s, sampling 96 prompts of one setting 20 s (2-way; 3-way runs three branches to two), the
+# classifier's tokens and 600 steps (on two threads) about 50 s.
 EVALUATORS_COST = 500
 SAMPLING_COST = 16
+CLASSIFIER_COST = 40
+MEAN_POOLING_DUALAE = "mean pooling DualAE"
 
 
-def sampling_cost(task: tuple, replications: int) -> float:
-    _, _, guidance, which, reps = task
-    return SAMPLING_COST * (reps or replications) * len(which) * (1.5 if guidance.mode.startswith("3way") else 1.0)
+def sampling_cost(unit: tuple) -> float:
+    return SAMPLING_COST * (1.5 if unit[1].mode.startswith("3way") else 1.0)
 
 
-def training_cost(scale: Scale, name: str) -> float:
-    """A run's Stage 2 steps (a DualAE step costs about a quarter of one)."""
-    cost = run_plan(scale)[name][0].train.steps
-    return cost + STAGE1_PRESETS[scale.name].train.steps / 4 if name == "mean pooling" else cost
-
-
-def reproduction_jobs(scale: Scale, device: str, progress: bool, replications: int) -> dict[str, Job]:
-    """Every run, the evaluators, and each table row's sampling, which waits for its run and the evaluators."""
-    jobs = {name: Job(train_job, (scale, name, device, progress), training_cost(scale, name)) for name in run_plan(scale)}
-    jobs["evaluators"] = Job(evaluators_job, (scale, device), EVALUATORS_COST)
+def reproduction_jobs(scale: Scale, device: str, progress: bool, replications: int, classifier_threads: int = 1) -> dict[str, Job]:
+    """Every run (after the classifier), the evaluators, the GT row, and each sampling unit of the
+    tables, which waits for its run and the evaluators."""
+    jobs = {"classifier": Job(classifier_job, (scale, device, classifier_threads), CLASSIFIER_COST),
+            MEAN_POOLING_DUALAE: Job(mean_pooling_dualae_job, (scale, device, progress), STAGE1_PRESETS[scale.name].train.steps / 4),
+            "evaluators": Job(evaluators_job, (scale, device), EVALUATORS_COST),
+            "GT": Job(ground_truth_job, (scale, device), SAMPLING_COST, needs=("evaluators",))}
+    for name, (config, _, _) in run_plan(scale).items():
+        needs = ("classifier", MEAN_POOLING_DUALAE) if name == "mean pooling" else ("classifier",)
+        jobs[name] = Job(train_job, (scale, name, device, progress), config.train.steps, needs)
     for task in evaluation_tasks():
-        jobs[f"sample {task[0]}"] = Job(sample_job, (scale, task, device), sampling_cost(task, replications),
-                                        needs=(task[1], "evaluators"))
+        for unit in (unit for units in row_units(task, replications).values() for unit in units):
+            jobs[unit_name(unit)] = Job(sample_job, (scale, unit, device), sampling_cost(unit), needs=(unit[0], "evaluators"))
     return jobs
 
 
@@ -208,28 +260,45 @@ def _run_here(function: Callable, *args) -> Future:
     return future
 
 
+def critical_paths(jobs: dict[str, Job]) -> dict[str, float]:
+    """Each job's cost plus the costliest chain of jobs that wait on it: the work its start unlocks.
+
+    Starting the job with the longest such path first is the classic list-scheduling rule: a cheap
+    job that every long run waits on (the classifier) goes before a costlier one that nothing waits on."""
+    waiting_on = {name: [other for other, job in jobs.items() if name in job.needs] for name in jobs}
+    paths: dict[str, float] = {}
+
+    def path(name: str, chain: tuple) -> float:
+        if name in chain:
+            raise ValueError(f"jobs {sorted(chain[chain.index(name):])} wait on each other")
+        if name not in paths:
+            paths[name] = jobs[name].cost + max((path(other, chain + (name,)) for other in waiting_on[name]), default=0.0)
+        return paths[name]
+    for name in jobs:
+        path(name, ())
+    return paths
+
+
 def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: int = 1,
                  on_done: Callable | None = None) -> tuple[dict, dict]:
     """Run every job, at most `workers` at once (in the pool's processes, or here one by one without
     one); each job's result, and the seconds from the start at which it finished, by name.
 
-    Whenever a worker frees, the costliest job whose needs are done starts. Sampling a run thus
-    begins as soon as it and the evaluators are trained, and fills the time a worker would
-    otherwise sit idle while the other trains the last run."""
+    Whenever a worker frees, of the jobs whose needs are done the one with the longest critical
+    path starts. Sampling a run thus begins as soon as it and the evaluators are trained, and fills
+    the time a worker would otherwise sit idle while the other trains the last run."""
     start = time.perf_counter()
     unknown = {need for job in jobs.values() for need in job.needs} - set(jobs)
     if unknown:
         raise ValueError(f"jobs need {sorted(unknown)}, which are not in the schedule")
+    priority = critical_paths(jobs)
     submit, workers = (pool.submit, workers) if pool is not None else (_run_here, 1)
     waiting, running, results, finished_at = dict(jobs), {}, {}, {}
     while waiting or running:
-        ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)),
-                       key=lambda name: -waiting[name].cost)
+        ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)), key=lambda name: -priority[name])
         for name in ready[:workers - len(running)]:
             job = waiting.pop(name)
             running[submit(job.function, *job.args)] = name
-        if not running:
-            raise ValueError(f"jobs {sorted(waiting)} wait on each other")
         done, _ = wait(running, return_when=FIRST_COMPLETED)
         for future in done:
             name = running.pop(future)
@@ -260,11 +329,9 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     workers = workers or default_workers(device)
     threads = max(1, torch.get_num_threads() // workers) if workers > 1 else None
     plan = run_plan(scale)
-    # Shared by every run, so made here before the workers start: the default DualAE, the tokens and
-    # Stage 2's training classifier. The evaluators train in the pool beside the runs.
-    data = prepared_data(scale, plan["VISTA"][2], device)
-    style_classifier(scale, data, STAGE2_PRESETS[scale.name].classifier, device)
-    jobs = reproduction_jobs(scale, device, progress and workers == 1, config.replications)  # one bar at a time
+    stage1_model(scale, device)  # the default DualAE (trained here if missing), before workers read it
+    jobs = reproduction_jobs(scale, device, progress and workers == 1, config.replications,  # one bar at a time
+                             classifier_threads=torch.get_num_threads())
 
     def report(name, seconds):
         if progress:
@@ -275,25 +342,25 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     scheduled = time.perf_counter() - start
     with pool or nullcontext():
         done, finished_at = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
-    run_seconds = {name: seconds for run in plan for name, seconds in done[run].items()}
-    sampled = {task[0]: done[f"sample {task[0]}"] for task in evaluation_tasks()}
-    evaluators = shared_evaluators(scale, device)  # trained in the pool: loads
-    text_encoder = shared_text_encoder(scale)
-    settings = settings_for(scale, data, config)
-    evaluations = {"GT": ground_truth_scores(settings, evaluators, text_encoder, data, config.group)}
-    evaluations.update({task[0]: sampled[task[0]] for task in evaluation_tasks() if not task[0].startswith("s_style=")})
+    training_jobs = [MEAN_POOLING_DUALAE, *plan]
+    run_seconds = {name: seconds for job in training_jobs for name, seconds in done[job].items()}
+    evaluations = {"GT": done["GT"]["scores"]}
+    for task in evaluation_tasks():
+        evaluations[task[0]] = {setting: summarise([done[unit_name(unit)] for unit in units])
+                                for setting, units in row_units(task, config.replications).items()}
+    table2 = [table2_row(s_style, evaluations.pop(f"s_style={s_style:g}")) for s_style in TABLE2_STYLE_SCALES]
     table1 = {name: table1_row(result) for name, result in evaluations.items()}
-    table2 = [table2_row(s_style, sampled[f"s_style={s_style:g}"]) for s_style in TABLE2_STYLE_SCALES]
+    report_of_evaluators = done["evaluators"]["report"]
     results = {
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
-        "samples": {name: len(s.texts) for name, s in settings.items()}, "replications": config.replications,
+        "samples": done["GT"]["samples"], "replications": config.replications,
         "steps": {"VISTA": plan["VISTA"][0].train.steps, "ablations": ABLATION_STEPS[scale.name]},
-        "evaluators": evaluators.report, "table1": table1, "table2": table2, "details": evaluations,
-        "targets": targets(table1, table2, evaluators.report), "versions": versions(),
+        "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,
+        "targets": targets(table1, table2, report_of_evaluators), "versions": versions(),
         "processes": {"workers": workers, "threads_each": threads or torch.get_num_threads()},
-        "seconds": {"training": round(scheduled + max(finished_at[run] for run in plan), 1),
+        "seconds": {"training": round(scheduled + max(finished_at[job] for job in training_jobs), 1),
                     "total": round(time.perf_counter() - start, 1), "each_run_when_trained": run_seconds,
-                    "evaluators_in_this_call": done["evaluators"]["evaluators"]},
+                    "evaluators_in_this_call": done["evaluators"]["seconds"]},
         "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -126,7 +126,7 @@ def _log_job(log, name, seconds):
     return name.upper()
 
 
-def test_schedule_starts_a_job_after_its_needs_and_the_costliest_ready_first():
+def test_schedule_starts_a_job_after_its_needs_and_the_longest_critical_path_first():
     from minivista.reproduce import Job, run_schedule
     log = []
     jobs = {"train a": Job(_log_job, (log, "train a", 0.2), cost=10), "train b": Job(_log_job, (log, "train b", 0.05), cost=5),
@@ -150,6 +150,12 @@ def test_schedule_starts_a_job_after_its_needs_and_the_costliest_ready_first():
     results, _ = run_schedule(jobs)  # no pool: one by one, here
     assert [name for event, name in log if event == "start"] == ["train a", "train b", "train c", "sample c", "sample a"]
 
+    log.clear()  # a cheap job that a costly one waits on goes before a costlier one that nothing waits on
+    gated = {"other": Job(_log_job, (log, "other", 0), cost=5), "gate": Job(_log_job, (log, "gate", 0), cost=1),
+             "long": Job(_log_job, (log, "long", 0), cost=10, needs=("gate",))}
+    run_schedule(gated)
+    assert [name for event, name in log if event == "start"] == ["gate", "long", "other"]
+
 
 def test_schedule_refuses_needs_it_cannot_meet():
     from minivista.reproduce import Job, run_schedule
@@ -159,17 +165,49 @@ def test_schedule_refuses_needs_it_cannot_meet():
         run_schedule({"a": Job(print, (), 1, needs=("b",)), "b": Job(print, (), 1, needs=("a",))})
 
 
-def test_every_table_row_is_sampled_once_after_its_run_and_the_evaluators():
+def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
-    from minivista.reproduce import evaluation_tasks, reproduction_jobs, run_plan
-    scale = get_scale("ci")
-    jobs = reproduction_jobs(scale, "cpu", progress=False, replications=1)
+    from minivista.reproduce import (MEAN_POOLING_DUALAE, critical_paths, evaluation_tasks, reproduction_jobs, row_units, run_plan,
+                                     unit_name)
+    scale = get_scale("small")  # the costs are the small scale's
+    jobs = reproduction_jobs(scale, "cpu", progress=False, replications=2)
+    rows = {task[0]: row_units(task, 2) for task in evaluation_tasks()}
+    units = {unit_name(unit): unit for row in rows.values() for setting in row.values() for unit in setting}
     samples = {name: job for name, job in jobs.items() if name.startswith("sample ")}
-    assert sorted(samples) == sorted(f"sample {task[0]}" for task in evaluation_tasks())
-    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"evaluators"}
-    for task in evaluation_tasks():
-        assert set(samples[f"sample {task[0]}"].needs) == {task[1], "evaluators"}
-    assert jobs["mean pooling"].cost > jobs["none"].cost  # it trains a DualAE first
+    assert set(samples) == set(units)
+    for name, unit in units.items():
+        assert set(samples[name].needs) == {unit[0], "evaluators"}
+        assert samples[name].args[1] == unit
+    # rows that sample the same thing share it, and it is sampled once
+    assert rows["VISTA-3way"]["base"] == rows["VISTA-2way"]["base"]
+    assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:1] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:1]
+    assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) - 2 - 2  # 3-way's 2 bases, s_style=2's 2 settings
+    assert [len(setting) for setting in rows["VISTA-2way"].values()] == [2, 2, 2] and len(rows["ablation: none"]["styled"]) == 1
+    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT"}
+    assert all("classifier" in jobs[run].needs for run in run_plan(scale)) and MEAN_POOLING_DUALAE in jobs["mean pooling"].needs
+    paths = critical_paths(jobs)  # every run waits on the classifier, so it goes first though it is cheap
+    assert paths["classifier"] == max(paths.values()) and jobs["classifier"].cost < jobs["evaluators"].cost
+
+
+def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_on_the_asked_ones(monkeypatch):
+    """Every worker makes the DualAE's tokens on its own threads (their bits depend on the count), so
+    a run's weights do not depend on which worker trained it; the classifier trains on a
+    one-process run's threads, so both read the same classifier."""
+    from minivista import reproduce
+    from minivista.config import get_scale
+    seen = {}
+    monkeypatch.setattr(reproduce, "_CACHE", {})
+    monkeypatch.setattr(reproduce, "stage1_model", lambda *args, **kwargs: (None, None))
+    monkeypatch.setattr(reproduce, "make_text_encoder", lambda *args: None)
+    monkeypatch.setattr(reproduce, "prepare_data", lambda *args: seen.setdefault("tokens", torch.get_num_threads()) and "data")
+    monkeypatch.setattr(reproduce, "style_classifier", lambda scale, data, *args: (seen.setdefault("classifier", torch.get_num_threads()), 0.9))
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        assert reproduce.classifier_job(get_scale("ci"), "cpu", threads=2) == {"test_top1": 0.9}
+        assert seen == {"tokens": 1, "classifier": 2} and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_spearman_gives_tied_values_their_average_rank():

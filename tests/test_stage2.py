@@ -304,6 +304,21 @@ def test_sampling_is_reproducible_for_a_seed_and_has_the_asked_lengths(guidance)
     assert not torch.equal(run[0][1], run[2][1])
 
 
+def test_without_a_style_3way_samples_what_2way_samples():
+    """Why evaluation samples base (no style) as 2-way whatever the guidance, and reproduce lets its
+    2-way and 3-way rows share those samples: with the null style, 3-way's style term is zero."""
+    from minivista.evaluation import setting_guidance
+    model = trained_like()
+    text, null_style = torch.randn(2, 12), torch.zeros(2, 24)
+    two, three = (model.generate(text, null_style, [5, 9], guidance, generator=torch.Generator().manual_seed(3))
+                  for guidance in (Guidance("2way", 4.5), Guidance("3way", 4.5, 2.0)))
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(two, three))
+    styled = model.generate(text, torch.randn(2, 24), [5, 9], Guidance("3way", 4.5, 2.0), generator=torch.Generator().manual_seed(3))
+    assert not torch.allclose(styled[0], three[0], atol=1e-3)  # with a style the two differ: the check above can fail
+    assert setting_guidance("base", Guidance("3way", 4.5, 2.0)) == Guidance("2way", 4.5)
+    assert setting_guidance("styled", Guidance("3way", 4.5, 2.0)) == Guidance("3way", 4.5, 2.0)
+
+
 def test_generated_features_are_float32_under_bf16_autocast():
     """Evaluation samples in bf16 autocast; the evaluators and metrics read float32 motions."""
     model = trained_like()
