@@ -227,7 +227,8 @@ class Job:
 
 # Measured on one thread here (2026-12-13): a Stage 2 step of the full method 1.3 s, the evaluators
 # 640 s, sampling 96 prompts of one setting 20 s (2-way; 3-way runs three branches to two), the
-# classifier's tokens and 600 steps (on two threads) about 50 s.
+# classifier's tokens and 600 steps (on two threads) about 50 s; a DualAE step costs about a quarter of a
+# Stage 2 step.
 EVALUATORS_COST = 500
 SAMPLING_COST = 16
 CLASSIFIER_COST = 40
