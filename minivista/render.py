@@ -25,7 +25,7 @@ import numpy as np
 from .config import RenderConfig
 from .data import read_meta
 from .io import atomic_save_npz, atomic_write_json
-from .skeleton import NUM_JOINTS, PARENTS
+from .skeleton import NUM_JOINTS, PARENTS, rest_joints
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")  # headless, before VTK loads
 # Mesa's llvmpipe on one thread is faster than on several for 64x64 frames (1190 vs 950 fps here).
@@ -93,11 +93,7 @@ class CapsuleBody:
         return np.concatenate([capsules.reshape(frames_count, -1, 3), spheres.reshape(frames_count, -1, 3)], axis=1)
 
     def rest_vertices(self) -> np.ndarray:
-        from .skeleton import rest_offsets
-        rest = np.zeros((1, NUM_JOINTS, 3))
-        for joint in range(1, NUM_JOINTS):
-            rest[0, joint] = rest[0, PARENTS[joint]] + rest_offsets()[joint]
-        return self.pose(rest)[0]
+        return self.pose(rest_joints()[None])[0]
 
 
 # ---------------------------------------------------------------------------------------------

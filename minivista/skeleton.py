@@ -74,6 +74,14 @@ def rest_offsets() -> np.ndarray:
     return OFFSET_DIRECTIONS * BONE_LENGTHS[:, None]
 
 
+def rest_joints() -> np.ndarray:
+    """Joint positions of the rest pose, (22, 3), pelvis at the origin: each joint its parent plus its bone."""
+    offsets, joints = rest_offsets(), np.zeros((NUM_JOINTS, 3))
+    for joint in range(1, NUM_JOINTS):
+        joints[joint] = joints[PARENTS[joint]] + offsets[joint]
+    return joints
+
+
 def bone_lengths(joints):
     """Length of every bone of a pose or motion: (..., 22, 3) -> (..., 21), child joints 1..21."""
     children = list(range(1, NUM_JOINTS))
