@@ -28,7 +28,8 @@ from .data import seeded_subset, transfer_pairs
 from .evaluators import (EvaluatorConfig, classify_styles, embed_motions, load_evaluator, save_evaluator,
                          train_style_evaluator, train_text_motion, version_key)
 from .guidance import Guidance
-from .metrics import diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, r_precision, style_recognition
+from .metrics import (diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, precision_at_ranks, r_precision,
+                      retrieval_ranks, style_recognition)
 from .sampling import StyleReference, features_to_motion, generate_features, style_set_features
 from .stage2 import Stage2Data
 from .text import TextEncoder
@@ -171,10 +172,16 @@ def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluator
     text = evaluators.text_motion.embed_text(text_encoder.encode(setting.texts)).numpy()
     rng = np.random.default_rng(seed)
     out = {"fid": fid(embeddings, real), "diversity": diversity(embeddings, rng=rng), "mm_dist": mm_distance(text, embeddings)}
-    if len(motions) >= group:
-        out["r_precision"] = r_precision(text, embeddings, group, rng=rng).tolist()
+    ranks = retrieval_ranks(text, embeddings, group, rng=rng) if len(motions) >= group else None
+    if ranks is not None:
+        out["r_precision"] = precision_at_ranks(ranks).tolist()
     if setting.style_labels is not None:
-        out["sra"] = style_recognition(classify_styles(evaluators.style, motions), setting.style_labels, data.styles)
+        predicted = classify_styles(evaluators.style, motions)
+        out["sra"] = style_recognition(predicted, setting.style_labels, data.styles)
+        if ranks is not None:
+            # Content and style of the same motion at once: its style recognised and its caption in the top 3.
+            both = (predicted == setting.style_labels) & (ranks >= 0) & (ranks < 3)
+            out["joint"] = float(both[ranks >= 0].mean())
     joints = [features_to_motion(g, data.normalizer) for g in generated]
     out["skating"] = float(np.mean([foot_skating_ratio(j) for j in joints]))
     if setting.truth_joints is not None:
@@ -199,14 +206,20 @@ def setting_guidance(name: str, guidance: Guidance) -> Guidance:
 def sample_setting(model, setting: Setting, guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
                    data: Stage2Data, config: EvaluationConfig, seed: int, replication: int) -> dict:
     """One replication of one setting, sampled from seed + 1000 · replication and scored: its metrics."""
+    generated = sample_motions(model, setting, guidance, text_encoder, config, seed + 1000 * replication)
+    return score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication)
+
+
+def sample_motions(model, setting: Setting, guidance: Guidance, text_encoder: TextEncoder, config: EvaluationConfig,
+                   seed: int) -> list[torch.Tensor]:
+    """A setting's prompts sampled once from `seed`: normalised features (4L, 67) per prompt."""
     device = next(model.parameters()).device
     # bf16 sampling is 1.6-1.8x faster on this repository's AMX CPU and moved styled SRA and FID of
     # 96 samples by at most 0.001; the evaluators then score the float32 motions.
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=resolve_precision(config.precision, device) == "bf16")
     with autocast:
-        generated = generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, guidance,
-                                      seed + 1000 * replication, device=str(device))
-    return score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication)
+        return generate_features(model, text_encoder, setting.texts, setting.references, setting.frames, guidance, seed,
+                                 device=str(device))
 
 
 def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
@@ -233,14 +246,23 @@ def summarise(runs: list[dict]) -> dict:
     return out
 
 
+TABLE1_METRICS = {  # key -> (setting, metric, R-Precision's k index or None)
+    "styled_sra": ("styled", "sra", None), "styled_rp3": ("styled", "r_precision", 2), "styled_fid": ("styled", "fid", None),
+    "styled_skating": ("styled", "skating", None),
+    "transfer_sra": ("transfer", "sra", None), "transfer_rp3": ("transfer", "r_precision", 2),
+    "transfer_joint": ("transfer", "joint", None), "transfer_fid": ("transfer", "fid", None),
+    "transfer_mpjpe_cm": ("transfer", "mpjpe_cm", None), "transfer_skating": ("transfer", "skating", None),
+    "base_fid": ("base", "fid", None), "base_rp3": ("base", "r_precision", 2), "base_skating": ("base", "skating", None),
+}
+
+
 def table1_row(result: dict) -> dict:
-    """The issue's Table 1 keys from an evaluation (means; None where a setting was not run)."""
-    def get(setting, metric, k=None):
+    """The Table 1 keys from an evaluation: each mean, and beside it `<key>_interval`, the half-width
+    of its 95% interval over the sampling seeds (NaN from one seed; None where a setting was not run)."""
+    row = {}
+    for key, (setting, metric, k) in TABLE1_METRICS.items():
         value = result.get(setting, {}).get(metric)
-        if value is None:
-            return None
-        return value[k][0] if k is not None else value[0]
-    return {"styled_sra": get("styled", "sra"), "styled_fid": get("styled", "fid"),
-            "transfer_sra": get("transfer", "sra"), "transfer_rp3": get("transfer", "r_precision", 2),
-            "transfer_fid": get("transfer", "fid"), "transfer_mpjpe_cm": get("transfer", "mpjpe_cm"),
-            "base_fid": get("base", "fid"), "base_rp3": get("base", "r_precision", 2)}
+        if value is not None and k is not None:
+            value = value[k]
+        row[key], row[f"{key}_interval"] = (None, None) if value is None else value
+    return row

@@ -80,27 +80,36 @@ def fid(generated: np.ndarray, real: np.ndarray) -> float:
     return float(max(value, 0.0))  # FID >= 0; rounding can leave -1e-7 for identical sets
 
 
-def r_precision(text: np.ndarray, motion: np.ndarray, group: int = 32, top_k: int = 3,
-                rng: np.random.Generator | None = None) -> np.ndarray:
-    """Top-1..top_k retrieval accuracy of each motion's own text among `group` texts (Euclidean).
+def retrieval_ranks(text: np.ndarray, motion: np.ndarray, group: int = 32, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Each motion's own text's rank (0 = nearest) among the `group` texts of its group (Euclidean).
 
     Rows i of `text` and `motion` are a pair. Pairs are shuffled into groups of `group`; a leftover
-    smaller than a group is dropped. Returns (top_k,) accuracies; chance is k / group.
+    smaller than a group is ranked in none: its rows read -1.
     """
     text, motion = np.asarray(text, np.float64), np.asarray(motion, np.float64)
     if text.shape != motion.shape:
         raise ValueError(f"text and motion embeddings must pair up row by row, got {text.shape} and {motion.shape}")
+    if len(text) < group:
+        raise ValueError(f"R-precision needs at least {group} pairs, got {len(text)}")
     order = (rng or np.random.default_rng(0)).permutation(len(text))
-    hits, count = np.zeros(top_k), 0
+    ranks = np.full(len(text), -1)
     for start in range(0, len(order) - group + 1, group):
         rows = order[start:start + group]
         distances = np.linalg.norm(motion[rows][:, None] - text[rows][None], axis=-1)     # (G, G)
-        rank = (distances < distances[np.arange(group), np.arange(group)][:, None]).sum(1)  # own text's rank
-        hits += (rank[:, None] < np.arange(1, top_k + 1)[None]).sum(0)
-        count += group
-    if count == 0:
-        raise ValueError(f"R-precision needs at least {group} pairs, got {len(text)}")
-    return hits / count
+        ranks[rows] = (distances < distances[np.arange(group), np.arange(group)][:, None]).sum(1)
+    return ranks
+
+
+def r_precision(text: np.ndarray, motion: np.ndarray, group: int = 32, top_k: int = 3,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+    """Top-1..top_k retrieval accuracy of each motion's own text among `group` texts; chance is k / group."""
+    return precision_at_ranks(retrieval_ranks(text, motion, group, rng), top_k)
+
+
+def precision_at_ranks(ranks: np.ndarray, top_k: int = 3) -> np.ndarray:
+    """(top_k,) shares of the ranked pairs (rank >= 0) whose own text is within the first k."""
+    ranked = np.asarray(ranks)[np.asarray(ranks) >= 0]
+    return (ranked[:, None] < np.arange(1, top_k + 1)[None]).mean(0)
 
 
 def mm_distance(text: np.ndarray, motion: np.ndarray) -> float:
@@ -109,10 +118,15 @@ def mm_distance(text: np.ndarray, motion: np.ndarray) -> float:
 
 
 def diversity(motion: np.ndarray, pairs: int = 300, rng: np.random.Generator | None = None) -> float:
-    """Mean distance between `pairs` random pairs of motions (REFERENCE §8: 300, not 20)."""
+    """Mean distance between `pairs` random pairs of two different motions (300 pairs, as HumanML3D's
+    evaluation draws them). A motion is never paired with itself: such a pair adds a zero that
+    says nothing about the spread, and lowers the figure most for the smallest sets."""
     motion = np.asarray(motion, np.float64)
+    if len(motion) < 2:
+        raise ValueError(f"diversity needs at least 2 motions, got {len(motion)}")
     rng = rng or np.random.default_rng(0)
-    first, second = rng.integers(len(motion), size=pairs), rng.integers(len(motion), size=pairs)
+    first = rng.integers(len(motion), size=pairs)
+    second = (first + rng.integers(1, len(motion), size=pairs)) % len(motion)  # any other motion, uniformly
     return float(np.linalg.norm(motion[first] - motion[second], axis=-1).mean())
 
 
@@ -125,6 +139,12 @@ def style_recognition(predicted: np.ndarray, labels: np.ndarray, names: list[str
 
 
 def mean_interval(values) -> tuple[float, float]:
-    """Mean and half-width of the 95% interval over replications: 1.96 · std / sqrt(n)."""
+    """Mean and half-width of the 95% interval over n replications, from Student's t with n − 1
+    degrees of freedom: t · s / sqrt(n), s the sample standard deviation. With 3 seeds t is 4.30,
+    not the normal's 1.96: an interval from so few draws is more than twice as wide. One value has
+    no interval (NaN)."""
     values = np.asarray(values, np.float64)
-    return float(values.mean()), float(1.96 * values.std() / np.sqrt(len(values))) if len(values) > 1 else 0.0
+    if len(values) < 2:
+        return float(values.mean()), float("nan")
+    from scipy.stats import t as student_t
+    return float(values.mean()), float(student_t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))

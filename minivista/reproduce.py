@@ -435,23 +435,33 @@ def _plain(value):
     return value
 
 
+TABLE1_COLUMNS = (  # key, header, shown in percent
+    ("styled_sra", "styled SRA %", True), ("styled_rp3", "styled R-P3 %", True), ("styled_fid", "styled FID", False),
+    ("transfer_sra", "transfer SRA %", True), ("transfer_rp3", "transfer R-P3 %", True), ("transfer_joint", "transfer joint %", True),
+    ("transfer_fid", "transfer FID", False), ("transfer_mpjpe_cm", "transfer MPJPE cm", False),
+    ("base_fid", "base FID", False), ("base_rp3", "base R-P3 %", True),
+    ("styled_skating", "styled skating", False), ("transfer_skating", "transfer skating", False), ("base_skating", "base skating", False),
+)
+
+
 def markdown(results: dict) -> str:
-    def cell(value, percent=False):
+    def cell(value, percent=False, interval=None):
         if value is None:
             return "–"
-        return f"{100 * value:.1f}" if percent else f"{value:.2f}"
+        scale, digits = (100, 1) if percent else (1, 2)
+        spread = f" ± {scale * interval:.{digits}f}" if interval is not None and np.isfinite(interval) else ""
+        return f"{scale * value:.{digits}f}{spread}"
     steps = results["steps"]
     lines = [f"# minivista reproduction ({results['scale']} scale, seed {results['seed']}, {results['date']})", "",
              f"Samples per setting: {results['samples']}; replications (VISTA rows): {results['replications']}. "
              f"VISTA trained {steps['VISTA']} Stage 2 steps; every ablation row, \"{REFERENCE_ROW}\" (the full method) "
              f"included, {steps['ablations']}.", "",
              "## Table 1 analogue", "",
-             "| row | styled SRA % | styled FID | transfer SRA % | transfer R-P3 % | transfer FID | transfer MPJPE cm | base FID | base R-P3 % |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Each figure is the mean over the sampling seeds ± the half-width of its 95% Student's t interval (none from one seed).", "",
+             "| row | " + " | ".join(header for _, header, _ in TABLE1_COLUMNS) + " |", "|---" * (len(TABLE1_COLUMNS) + 1) + "|"]
     for name, row in results["table1"].items():
-        lines.append(f"| {name} | {cell(row['styled_sra'], True)} | {cell(row['styled_fid'])} | {cell(row['transfer_sra'], True)} | "
-                     f"{cell(row['transfer_rp3'], True)} | {cell(row['transfer_fid'])} | {cell(row['transfer_mpjpe_cm'])} | "
-                     f"{cell(row['base_fid'])} | {cell(row['base_rp3'], True)} |")
+        lines.append(f"| {name} | " + " | ".join(cell(row[key], percent, row.get(f"{key}_interval"))
+                                                for key, _, percent in TABLE1_COLUMNS) + " |")
     lines += ["", "## Table 2 analogue (3-way, s_text 4.5)", "",
               "| s_style | styled SRA % | styled R-P3 % | styled FID | transfer SRA % | transfer R-P3 % | skating |", "|---|---|---|---|---|---|---|"]
     for row in results["table2"]:

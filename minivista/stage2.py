@@ -67,11 +67,18 @@ class Stage2Config:
     cycle_style_weight: float = 0.3    # of the style-feature term inside pass 3
     decoder_weight: float = 1.0        # SmoothL1 of decoded motion (decoder fine-tuning)
     style_feature_weight: float = 0.1  # style-feature MSE in pass 2
-    content_text_drop: float = 0.0     # pass 1 null text: REFERENCE §5 gives it none, so ε(0, 0) is the style set's
+    content_text_drop: float = 0.0     # pass 1 null text: the paper gives it none, so ε(0, 0) is the style set's
+    content_first_steps: int = 0       # of train.steps, the first ones run pass 1 alone (a third of a step's cost)
+    style_reference: str = "own"       # pass 2's style token from the clip's "own" video (the paper) or from "other"
+                                       # clips of its style, so that the token cannot tell the denoiser the clip's action
     drop_both: float = 0.05            # pass 2 CFG dropout (REFERENCE §4)
     drop_text: float = 0.10
     drop_style: float = 0.10
     classifier: StyleClassifierConfig = field(default_factory=StyleClassifierConfig)
+
+    def __post_init__(self):
+        if self.style_reference not in ("own", "other"):
+            raise ValueError(f"style_reference must be 'own' or 'other', got {self.style_reference!r}")
 
 
 STAGE2_PRESETS = {
@@ -113,7 +120,8 @@ class Stage2Data:
 def caption_embeddings(encoder: TextEncoder, captions: list[str], cache: Path) -> dict[str, np.ndarray]:
     """Every distinct caption's embedding, cached on disk under the encoder's name and the caption set."""
     distinct = sorted(set(captions))
-    key = hashlib.sha256(json.dumps([encoder.name, encoder.dim, distinct]).encode()).hexdigest()[:16]
+    # "alone": each caption encoded by itself (text.py); caches of batched encodings are not reused.
+    key = hashlib.sha256(json.dumps([encoder.name, encoder.dim, "alone", distinct]).encode()).hexdigest()[:16]
     path = cache / f"{encoder.name}-{key}.npz"
     if path.exists():
         stored = np.load(path)
@@ -244,6 +252,19 @@ def content_pass(model: VISTA, config: Stage2Config, batch: dict, guard: TermGua
     return {"diffusion": guard(out["loss"]), "decoder": guard(masked_smooth_l1(decoded, batch["motion"], batch["frames"]))}
 
 
+def other_references(clips: list[TokenClip], by_style: dict[int, list[TokenClip]], rng: np.random.Generator) -> torch.Tensor:
+    """(B, 2C) pooled video latents, each of another clip of the same style (itself only if it is its style's one clip).
+
+    The reference then shows the style doing some other action, as at transfer time: whatever of
+    the clip's own action the token holds no longer predicts the clip, so pass 2 cannot learn to
+    read content from the style token."""
+    pooled = []
+    for clip in clips:
+        others = [other for other in by_style[clip.style] if other.id != clip.id] or [clip]
+        pooled.append(others[int(rng.integers(len(others)))].pooled_video)
+    return torch.from_numpy(np.stack(pooled))
+
+
 def condition_dropout(config: Stage2Config, batch_size: int, device, generator=None):
     """(keep_text, keep_style) (B, 1) floats: 5% drop both, 10% drop text, 10% drop style."""
     u = torch.rand(batch_size, 1, device=device, generator=generator)
@@ -364,8 +385,11 @@ def style_classifier(scale: Scale, data: Stage2Data, config: StyleClassifierConf
 
 
 def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
-                progress: bool = False, stage1_checkpoint: Path | None = None, data: Stage2Data | None = None):
-    """Train (or resume, or load a finished) VISTA. Returns (trainer, data, report)."""
+                progress: bool = False, stage1_checkpoint: Path | None = None, data: Stage2Data | None = None,
+                snapshot_every: int = 0):
+    """Train (or resume, or load a finished) VISTA. Returns (trainer, data, report).
+
+    snapshot_every > 0 keeps the state every so many steps (`training.snapshot_path`) for learning curves."""
     config = config or STAGE2_PRESETS[scale.name]
     config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
     stage1_checkpoint = Path(stage1_checkpoint or stage1_run_dir(scale) / "checkpoint.pt")
@@ -382,21 +406,33 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
     trainer = Trainer(model, config.train, out / "checkpoint.pt",
                       run_config={"stage2": json.loads(json.dumps(asdict(replace(config, train=None)))),
                                   "vista": json.loads(json.dumps(asdict(vista_config))), "stage1_checkpoint": str(stage1_checkpoint),
-                                  "dualae": json.loads(json.dumps(asdict(dualae.config)))})
+                                  "dualae": json.loads(json.dumps(asdict(dualae.config)))}, snapshot_every=snapshot_every)
     rng = np.random.default_rng([scale.seed, trainer.step])
     generator = torch.Generator(trainer.device).manual_seed(scale.seed * 1000 + trainer.step)
     guard = TermGuard()
     content, style = data.content["train"], data.style["train"]
+    by_style: dict[int, list[TokenClip]] = {}
+    for clip in style:
+        by_style.setdefault(clip.style, []).append(clip)
 
     def pick(clips, size):
         return [clips[int(i)] for i in rng.integers(len(clips), size=size)]
 
+    content_only = replace(config, use_style_pass=False, use_cycle_pass=False)
+
     def step(index: int, progress_fraction: float) -> dict:
-        batches = {"content": collate(pick(content, config.content_batch), rng, trainer.device),
-                   "style": collate(pick(style, config.style_batch), rng, trainer.device),
-                   "reference": collate(pick(style, config.content_batch), rng, trainer.device)}
         before = guard.skipped
-        losses = stage2_step(model, config, batches, classifier, guard, bool(rng.random() < config.cycle_probability), generator)
+        if index < config.content_first_steps:
+            batch = {"content": collate(pick(content, config.content_batch), rng, trainer.device)}
+            losses = stage2_step(model, content_only, batch, classifier, guard, False, generator)
+        else:
+            styled = pick(style, config.style_batch)
+            batches = {"content": collate(pick(content, config.content_batch), rng, trainer.device),
+                       "style": collate(styled, rng, trainer.device),
+                       "reference": collate(pick(style, config.content_batch), rng, trainer.device)}
+            if config.style_reference == "other":
+                batches["style"]["pooled_video"] = other_references(styled, by_style, rng).to(trainer.device)
+            losses = stage2_step(model, config, batches, classifier, guard, bool(rng.random() < config.cycle_probability), generator)
         losses["skipped_terms"] = torch.tensor(float(guard.skipped - before))
         return losses
 

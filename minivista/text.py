@@ -7,8 +7,9 @@
     hash     a tiny deterministic bag-of-words encoder for unit tests only (no semantics).
 
 The empty caption "" is the null condition of classifier-free guidance: its embedding is a zero
-vector (REFERENCE §3), whatever the encoder. Every encoder keeps a per-caption cache, so each
-distinct caption of a dataset is encoded once.
+vector, whatever the encoder. Every encoder keeps a per-caption cache, so each distinct caption
+of a dataset is encoded once, and alone: a caption's vector never depends on the other captions
+that were encoded with it.
 """
 
 from __future__ import annotations
@@ -41,10 +42,10 @@ class TextEncoder:
         """(N,) captions -> (N, dim) float32; "" -> zeros."""
         if isinstance(captions, str):
             raise TypeError("encode takes a list of captions, not one string")
-        new = sorted({c for c in captions if c != NULL_CAPTION and c not in self._cache})
-        if new:
-            for caption, vector in zip(new, self._encode_new(new).float()):
-                self._cache[caption] = vector
+        # One caption a call: in a batch, a caption is padded to its longest neighbour, and the padded
+        # attention moves its vector by ~1e-7, so a vector would depend on what it was encoded with.
+        for caption in sorted({c for c in captions if c != NULL_CAPTION and c not in self._cache}):
+            self._cache[caption] = self._encode_new([caption])[0].float()
         null = torch.zeros(self.dim)
         if not captions:
             return torch.zeros(0, self.dim)
@@ -74,7 +75,7 @@ class MiniLMEncoder(TextEncoder):
 
     def _encode_new(self, captions):
         with torch.no_grad():
-            return torch.as_tensor(self.model.encode(captions, convert_to_numpy=True, batch_size=128, show_progress_bar=False))
+            return torch.as_tensor(self.model.encode(captions, convert_to_numpy=True, show_progress_bar=False))
 
 
 class CLIPTextEncoder(TextEncoder):

@@ -89,8 +89,9 @@ class EMA:
 class Trainer:
     def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
                  run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
-                 parameters=None):
+                 parameters=None, snapshot_every: int = 0):
         self.config = config
+        self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
         self.device = resolve_device(config.device)
         self.precision = resolve_precision(config.precision, self.device)
         torch.manual_seed(config.seed)
@@ -122,6 +123,11 @@ class Trainer:
             "extra_optimizers": {n: o.state_dict() for n, o in self.extra_optimizers.items()},
             "torch_rng": torch.get_rng_state(),
         }
+
+    def weights_state(self) -> dict:
+        """What sampling needs of the state (the config and the weights), without the optimiser: a snapshot."""
+        return {"run_config": self.run_config, "step": self.step, "model": None if self.ema else self.model.state_dict(),
+                "ema": self.ema.model.state_dict() if self.ema else None}
 
     def save(self) -> None:
         if self.checkpoint:
@@ -184,6 +190,8 @@ class Trainer:
                                  if torch.is_tensor(value) and value.dim() == 0})
             if progress and self.step % 10 == 0:
                 iterator.set_postfix(loss=f"{self.history[-1]['total']:.4f}")
+            if self.checkpoint and self.snapshot_every and self.step % self.snapshot_every == 0:
+                atomic_torch_save(snapshot_path(self.checkpoint, self.step), self.weights_state())
             if self.checkpoint and (self.step % self.config.checkpoint_every == 0 or self.step == self.config.steps):
                 self.seconds += time.perf_counter() - start
                 start = time.perf_counter()
@@ -196,6 +204,11 @@ class Trainer:
     def inference_model(self) -> nn.Module:
         """The EMA weights when there are any, else the trained ones."""
         return self.ema.model if self.ema else self.model
+
+
+def snapshot_path(checkpoint: str | Path, step: int) -> Path:
+    """Where a run keeps its weights at `step` (Trainer's snapshot_every): beside its checkpoint."""
+    return Path(checkpoint).parent / "snapshots" / f"step-{step:06d}.pt"
 
 
 def load_checkpoint(path: str | Path) -> dict:

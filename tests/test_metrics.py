@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from minivista.metrics import diversity, fid, mean_interval, mm_distance, r_precision, style_recognition
+from minivista.metrics import diversity, fid, mean_interval, mm_distance, r_precision, retrieval_ranks, style_recognition
 
 
 def test_fid_of_identical_sets_is_zero_and_of_shifted_gaussians_is_known():
@@ -36,13 +36,30 @@ def test_mm_distance_diversity_and_sra():
     motion = np.tile([3.0, 4.0], (5, 1))
     assert mm_distance(text, motion) == 5.0
     assert diversity(motion) == 0.0
-    assert abs(diversity(np.array([[0.0, 0.0], [1.0, 0.0]]), pairs=20000) - 0.5) < 0.02
     sra = style_recognition(np.array([0, 1, 1, 2]), np.array([0, 1, 2, 2]), ["a", "b", "c"])
     assert sra["top1"] == 0.75
     assert sra["per_style"]["c"] == {"top1": 0.5, "count": 2}
 
 
-def test_mean_interval():
+def test_mean_interval_is_students_t_with_n_minus_one_degrees_of_freedom():
     mean, half = mean_interval([1.0, 2.0, 3.0, 4.0])
-    assert mean == 2.5 and abs(half - 1.96 * np.std([1, 2, 3, 4]) / 2) < 1e-12
-    assert mean_interval([7.0]) == (7.0, 0.0)
+    # t(0.975, 3) = 3.182446; the sample std of 1..4 is sqrt(5/3)
+    assert mean == 2.5 and abs(half - 3.182446 * np.sqrt(5 / 3) / 2) < 1e-5
+    assert abs(mean_interval([0.0, 1.0, 2.0])[1] - 4.302653 / np.sqrt(3)) < 1e-5  # three seeds: t(0.975, 2) = 4.30
+    mean, half = mean_interval([7.0])
+    assert mean == 7.0 and np.isnan(half)  # one seed gives no interval
+
+
+def test_diversity_never_pairs_a_motion_with_itself():
+    assert diversity(np.array([[0.0, 0.0], [1.0, 0.0]]), pairs=50) == 1.0
+    with pytest.raises(ValueError, match="at least 2"):
+        diversity(np.zeros((1, 3)))
+
+
+def test_retrieval_ranks_rank_each_pair_in_its_group_and_leave_the_leftover_out():
+    rng = np.random.default_rng(0)
+    text = rng.standard_normal((70, 8))
+    ranks = retrieval_ranks(text, text + 0.01 * rng.standard_normal(text.shape))
+    assert (ranks == -1).sum() == 6 and np.all(ranks[ranks >= 0] == 0)  # 70 = 2 groups of 32 + 6 left over
+    shuffled = retrieval_ranks(text, text[rng.permutation(len(text))])
+    assert shuffled.max() > 20 and abs(shuffled[shuffled >= 0].mean() - 15.5) < 4  # unrelated pairs: uniform ranks 0..31

@@ -29,7 +29,9 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     out = tmp_path / "results"
     main(["reproduce", "--scale", "ci", "--out", str(out)])
     results = json.loads((out / "results.json").read_text())
-    keys = {"styled_sra", "styled_fid", "transfer_sra", "transfer_rp3", "transfer_fid", "transfer_mpjpe_cm", "base_fid", "base_rp3"}
+    metrics = {"styled_sra", "styled_rp3", "styled_fid", "styled_skating", "transfer_sra", "transfer_rp3", "transfer_joint",
+               "transfer_fid", "transfer_mpjpe_cm", "transfer_skating", "base_fid", "base_rp3", "base_skating"}
+    keys = metrics | {f"{key}_interval" for key in metrics}
     rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: none", "ablation: no cycle", "ablation: mean pooling",
             "ablation: early fusion", "ablation: no schedule"}
     assert set(results["table1"]) == rows
@@ -38,6 +40,8 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
         for key in ("styled_sra", "transfer_sra"):
             assert 0 <= row[key] <= 1, (name, key)
         assert row["styled_fid"] >= 0 and (row["base_fid"] is None or row["base_fid"] >= 0)
+        # both at once is rarer than either alone
+        assert row["transfer_joint"] <= min(row["transfer_sra"], row["transfer_rp3"]) + 1e-9, name
     assert [row["s_style"] for row in results["table2"]] == [1, 2, 3, 4, 5]
     assert set(results["table2"][0]) == {"s_style", "styled_sra", "styled_rp3", "styled_fid", "transfer_sra", "transfer_rp3", "skating"}
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
@@ -89,6 +93,19 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
         weights["stage2"].append(train_vista(scale, stage2, out=tmp_path / f"vista-{state}")[0].model.state_dict())
     for stage, (first, second) in weights.items():
         assert all(torch.equal(first[name], second[name]) for name in first), stage
+
+
+def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
+    from dataclasses import replace
+    from minivista.config import get_scale
+    from minivista.stage2 import STAGE2_PRESETS, train_vista
+    main(["features", "--scale", "ci"])
+    config = STAGE2_PRESETS["ci"]
+    config = replace(config, content_first_steps=3, style_reference="other", cycle_probability=1.0,
+                     train=replace(config.train, steps=5))
+    trainer, _, report = train_vista(get_scale("ci"), config, out=tmp_path / "content-first")
+    assert [("style/diffusion" in h, "cycle/recovery" in h) for h in trainer.history] == [(False, False)] * 3 + [(True, True)] * 2
+    assert all("content/diffusion" in h for h in trainer.history) and report["skipped_terms"] == 0
 
 
 def test_evaluate_refuses_a_malformed_style_sweep(capsys):

@@ -334,3 +334,33 @@ def test_sampling_rejects_lengths_out_of_range():
         model.sample_tokens(torch.randn(1, 12), torch.zeros(1, 24), [21], Guidance())
     with pytest.raises(ValueError, match="lengths must be"):
         model.sample_tokens(torch.randn(1, 12), torch.zeros(1, 24), [0], Guidance())
+
+
+def test_other_references_come_from_another_clip_of_the_same_style():
+    from minivista.stage2 import other_references
+    style_clips = clips(9)                                          # styles 0, 1, 2, three clips each
+    by_style: dict = {}
+    for clip in style_clips:
+        by_style.setdefault(clip.style, []).append(clip)
+    pooled = other_references(style_clips, by_style, np.random.default_rng(0)).numpy()   # (9, 32)
+    own = np.stack([c.pooled_video for c in style_clips])
+    for row, clip in enumerate(style_clips):
+        matches = [other for other in by_style[clip.style] if np.array_equal(other.pooled_video, pooled[row])]
+        assert matches and matches[0].id != clip.id                   # a clip of its style, never itself
+    assert not np.array_equal(pooled, own)
+    single = {0: style_clips[:1]}                                   # a style with one clip falls back to it
+    assert np.array_equal(other_references(style_clips[:1], single, np.random.default_rng(0)).numpy()[0], own[0])
+    with pytest.raises(ValueError, match="style_reference"):
+        Stage2Config(style_reference="neighbour")
+
+
+def test_snapshots_keep_the_state_at_every_interval(tmp_path):
+    from minivista.training import load_checkpoint, snapshot_path
+    model, config = tiny_vista(), Stage2Config(vista=VISTA_CONFIG, use_cycle_pass=False)
+    trainer = Trainer(model, TrainConfig(steps=6, lr=1e-3, ema_decay=0.9), tmp_path / "checkpoint.pt", snapshot_every=3)
+    fixed, cls, guard = batches(), classifier(), TermGuard()
+    trainer.fit(lambda step, _: stage2_step(model, config, fixed, cls, guard, run_cycle=False))
+    assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["step-000003.pt", "step-000006.pt"]
+    third, sixth = load_checkpoint(snapshot_path(tmp_path / "checkpoint.pt", 3)), load_checkpoint(tmp_path / "checkpoint.pt")
+    assert third["step"] == 3 and sixth["step"] == 6
+    assert any(not torch.equal(third["ema"][k], sixth["ema"][k]) for k in third["ema"])  # a copy of then, not of now

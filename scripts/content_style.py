@@ -1,0 +1,69 @@
+"""Content beside style for one trained run: token probes, the reference leak, the content–style
+plane over guidance settings, and (with --curve) the learning curve of the run's snapshots.
+
+    python scripts/content_style.py --scale small --run artifacts/small-seed0/runs/vista-XXXX --out docs/content_style/vista.json
+
+Prints each figure as it is measured and writes them all to --out (JSON). The evaluators and the
+settings are the ones `reproduce` uses (the default DualAE's), one sampling seed per point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from minivista.config import get_scale
+from minivista.content_style import ground_truth_point, learning_curve, operating_points, token_probes
+from minivista.evaluation import evaluation_config
+from minivista.guidance import Guidance
+from minivista.io import atomic_write_json
+from minivista.reproduce import data_and_settings, shared_evaluators, shared_text_encoder
+from minivista.stage2 import load_vista
+
+GUIDANCES = ([Guidance("2way", s) for s in (1.5, 2.5, 3.5, 4.5, 6.0)]
+             + [Guidance("3way", 4.5, s) for s in (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)]
+             + [Guidance("3way", s, 3.0) for s in (2.0, 3.0)])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scale", default="small")
+    parser.add_argument("--seed", type=int, default=0, help="the world's seed (and the sampling seed)")
+    parser.add_argument("--run", type=Path, required=True, help="a Stage 2 run folder (checkpoint.pt, snapshots/)")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--curve", action="store_true", help="also score every snapshot of the run")
+    parser.add_argument("--points", default="all", help="'all' guidance settings, or 'paper': 2-way 4.5 and 3-way 4.5/2 only")
+    args = parser.parse_args()
+    scale = get_scale(args.scale, args.seed)
+    start = time.perf_counter()
+    print(f"scale={scale.name} seed={scale.seed} run={args.run} threads={torch.get_num_threads()}", flush=True)
+    data, settings = data_and_settings(scale, "VISTA", "cpu")
+    evaluators, text_encoder, config = shared_evaluators(scale, "cpu"), shared_text_encoder(scale), evaluation_config(scale)
+    model = load_vista(args.run / "checkpoint.pt")
+    results = {"run": str(args.run), "seed": scale.seed, "evaluators": evaluators.report}
+    results["token_probes"] = token_probes(model, data)
+    print("token probes:", json.dumps(results["token_probes"]), flush=True)
+    results["ground_truth"] = ground_truth_point(settings["transfer"], evaluators, text_encoder, data, config)
+    print("ground truth:", json.dumps(results["ground_truth"]), flush=True)
+    guidances = GUIDANCES if args.points == "all" else [Guidance("2way", 4.5), Guidance("3way", 4.5, 2.0)]
+    results["plane"] = []
+    for guidance in guidances:
+        results["plane"] += operating_points(model, settings["transfer"], [guidance], evaluators, text_encoder, data, config, scale.seed)
+        print("point:", json.dumps(results["plane"][-1]), flush=True)
+    if args.curve:
+        snapshots = sorted((args.run / "snapshots").glob("step-*.pt"))
+        results["curve"] = learning_curve(snapshots, settings, Guidance("2way", 4.5), evaluators, text_encoder, data, config,
+                                          scale.seed)
+        for row in results["curve"]:
+            print("curve:", json.dumps(row), flush=True)
+    results["seconds"] = round(time.perf_counter() - start, 1)
+    atomic_write_json(args.out, results)
+    print(f"wrote {args.out} in {results['seconds']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
