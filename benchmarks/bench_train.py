@@ -1,13 +1,15 @@
 """Stage 2 training throughput: samples per second and achieved FLOP/s against this machine's matmul rate.
 
-    python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12] [--precision fp32] [--threads N]
+    python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12] [--precision fp32] [--threads N] [--passes]
 
 FLOPs of a step (forward and backward, every matmul, convolution and attention) are counted by
 torch's FlopCounterMode on real batches of the scale; the fp32 matrix-multiply rate is measured in
 the same run on square 2048 matrices. Budget (issue 4): flops_fraction >= 0.4, read in fp32 against
 the fp32 rate; `--precision bf16` (the small preset's "auto" on a chip with bf16 units) times the
 same steps under bf16 autocast, and its fraction is still of the fp32 rate. Two copies started
-side by side with `--threads 1` measure what `reproduce`'s two worker processes get.
+side by side with `--threads 1` measure what `reproduce`'s two worker processes get. `--passes`
+also prints the median ms of a step with every pass and the cycle, without the cycle, and of pass 1
+alone (what a `content_first_steps` step costs).
 Last line: train_samples_per_s=<x> flops_fraction=<x>
 """
 
@@ -45,6 +47,7 @@ def main():
     parser.add_argument("--steps", type=int, default=12)
     parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own choice)")
+    parser.add_argument("--passes", action="store_true", help="also time a step of each pass mix (median ms)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -65,9 +68,9 @@ def main():
                 "style": collate(pick(data.style["train"], config.style_batch), rng, args.device),
                 "reference": collate(pick(data.style["train"], config.content_batch), rng, args.device)}
 
-    def step(batch, run_cycle):
+    def step(batch, run_cycle, variant=config):
         with torch.autocast(torch.device(args.device).type, dtype=torch.bfloat16, enabled=args.precision == "bf16"):
-            losses = stage2_step(model, config, batch, classifier, TermGuard(), run_cycle)
+            losses = stage2_step(model, variant, batch, classifier, TermGuard(), run_cycle)
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizer.step()
@@ -94,6 +97,15 @@ def main():
     print(f"fp32 matmul rate: {rate / 1e9:.1f} GFLOP/s; achieved: {achieved / 1e9:.1f} GFLOP/s")
     print(f"Stage 2 at {scale.name}: {config.train.steps} steps would take {config.train.steps * seconds / 60:.1f} min "
           f"(budget 20 min)")
+    if args.passes:  # what a step costs with the cycle, without it, and with pass 1 alone (content_first_steps)
+        pass_1 = replace(config, use_style_pass=False, use_cycle_pass=False)
+        for name, variant, run_cycle in (("full", config, True), ("no_cycle", config, False), ("pass1", pass_1, False)):
+            times = []
+            for batch in fixed:
+                begin = time.perf_counter()
+                step(batch, run_cycle, variant)
+                times.append(time.perf_counter() - begin)
+            print(f"step_ms_{name}={1000 * np.median(times):.0f}")
     print(f"train_samples_per_s={samples / seconds:.2f} flops_fraction={achieved / rate:.3f}")
 
 
