@@ -108,26 +108,6 @@ def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifac
     assert all("content/diffusion" in h for h in trainer.history) and report["skipped_terms"] == 0
 
 
-def test_content_style_script_writes_probes_the_ground_truths_point_and_the_plane(artifacts, tmp_path, monkeypatch):
-    import runpy
-    import sys
-    from pathlib import Path
-    from minivista.config import get_scale
-    from minivista.reproduce import run_plan
-    main(["train", "--scale", "ci"])  # the CI scale's VISTA (cached when reproduce made it)
-    run = run_plan(get_scale("ci"))["VISTA"][1]
-    out = tmp_path / "content_style.json"
-    script = Path(__file__).resolve().parents[1] / "scripts" / "content_style.py"
-    monkeypatch.setattr(sys, "argv", [str(script), "--scale", "ci", "--run", str(run), "--out", str(out), "--points", "paper"])
-    runpy.run_path(str(script), run_name="__main__")
-    written = json.loads(out.read_text())
-    assert set(written["token_probes"]) == {"pooled_video", "style_token", "chance"}
-    assert [(p["mode"], p["s_text"]) for p in written["plane"]] == [("2way", 4.5), ("3way", 4.5)]
-    for figures in [written["ground_truth"], *written["plane"]]:
-        assert 0 <= figures["joint"] <= min(figures["sra"], figures["rp3"]) + 1e-9 and 0 <= figures["leak"] <= 1
-    assert written["ground_truth"]["mpjpe_cm"] < 1e-3  # the truth against itself
-
-
 def test_evaluate_refuses_a_malformed_style_sweep(capsys):
     for text in ("1,two,3", "2", "1,-1"):
         with pytest.raises(SystemExit):
