@@ -7,7 +7,7 @@ A condition vector y (diffusion timestep + the transformer's context) regresses,
 
 with the Linear zero-initialised, so every block starts as the identity (adaLN-Zero, DiT).
 
-Dual-AdaLN (REFERENCE §3) adds a second modulation from the style token s, also zero-initialised,
+Dual-AdaLN (docs/background.md §3) adds a second modulation from the style token s, also zero-initialised,
 (shift_s, scale_s, gate_s) = Linear(s), merged with a block weight w:
 
     shift = shift + w · shift_s          (additive)

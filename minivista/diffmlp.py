@@ -7,7 +7,7 @@ MLP models the distribution of the token there by diffusion. VISTA splits the ML
                         ^ y = t_emb + Linear(z)        ^ y and the style token s (weights w_i)
 
 Like MAR's `DiffLoss`, one module holds the network and the diffusion: `forward` is the training
-loss (each token drawn `batch_multiplier` times, REFERENCE §3) and `sample` is the reverse
+loss (each token drawn `batch_multiplier` times, docs/background.md §3) and `sample` is the reverse
 process, with classifier-free guidance from `guidance.py` inside every step.
 """
 
@@ -118,7 +118,7 @@ class DiffMLP(nn.Module):
     def one_step_x0(self, target, context, style_token, min_alpha_bar: float = 0.1, generator=None, style_index=None):
         """Noise `target` to a level with ᾱ_t >= min_alpha_bar and predict x̂_0 in one step (the cycle pass).
 
-        Restricting the level is the guard of REFERENCE §5: at ᾱ_t -> 0 the division by sqrt(ᾱ_t)
+        Restricting the level is the guard of docs/background.md §5: at ᾱ_t -> 0 the division by sqrt(ᾱ_t)
         turns ε̂'s error into an unbounded x̂_0.
         """
         diffusion = self.train_diffusion

@@ -10,7 +10,7 @@ levels; sampling visits `sample_steps` (50) of them, evenly spaced, with the β'
 the visited ᾱ's are exactly the trained ones (respacing, Nichol & Dhariwal 2021).
 
 The sampler's `temperature` multiplies the standard deviation of the noise added at every step
-(REFERENCE §8: the public code ignored it): 0 gives the posterior-mean path, 1 the model's law.
+(docs/background.md §8: the public code ignored it): 0 gives the posterior-mean path, 1 the model's law.
 """
 
 from __future__ import annotations

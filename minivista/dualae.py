@@ -9,7 +9,7 @@ Time alignment: the motion encoder halves the frame rate twice (4x); the video f
 a frozen ViViT whose tubelet step spans 2 rendered frames, rendered at every 2nd motion frame, so
 one step is 4 motion frames and z_v has z_m's length by construction (`latent_length`).
 
-Losses (REFERENCE §2), each of which can be switched off:
+Losses (docs/background.md §2), each of which can be switched off:
     reconstruction   SmoothL1(decode(z), x) + velocity term, decoding z_m or z_v (50/50 per step)
     pose             L1 of the joint positions recovered from decoded and true features, pelvis at
                      the origin (metres): the error the MPJPE budget measures, in the units it uses
@@ -69,7 +69,7 @@ class DualAEConfig:
             raise ValueError(f"pooling must be 'meanstd' or 'mean', got {self.pooling!r}")
 
 
-# The official code's sizes (REFERENCE §2): convolutions and latent 512 wide, on ViViT-B's 768-d features.
+# The official code's sizes (docs/background.md §2): convolutions and latent 512 wide, on ViViT-B's 768-d features.
 PAPER_DUALAE = DualAEConfig(width=512, latent_dim=512, video_width=512, video_dim=768, style_token_dim=512)
 
 
@@ -181,7 +181,7 @@ class DualAE(nn.Module):
         self.decoder = Decoder(c)
         pooled = 2 * c.latent_dim if c.pooling == "meanstd" else c.latent_dim
         self.style_mlp = nn.Sequential(nn.Linear(pooled, c.style_token_dim), nn.SiLU(), nn.Linear(c.style_token_dim, c.style_token_dim))
-        self.style_head = nn.Linear(c.latent_dim, c.num_styles)           # on mean_t z_v (REFERENCE §2)
+        self.style_head = nn.Linear(c.latent_dim, c.num_styles)           # on mean_t z_v (docs/background.md §2)
         self.token_head = nn.Linear(c.style_token_dim, c.num_styles)      # keeps the token about style
 
     def encode_motion(self, motion):
@@ -224,7 +224,7 @@ ROOT_DIMS = slice(0, 4)  # rotation velocity, X/Z velocity, height
 
 
 def reconstruction_loss(predicted, target, velocity_weight: float, root_weight: float = 1.0):
-    """SmoothL1 on features and on their frame-to-frame change (REFERENCE §2: reconstruction + velocity).
+    """SmoothL1 on features and on their frame-to-frame change (docs/background.md §2: reconstruction + velocity).
 
     The root dims get `root_weight` more: the root's X/Z velocity is 2 of 67 dims but integrates
     into the whole path, so a small error there is most of the global joint error.

@@ -1,6 +1,6 @@
 """Evaluating a trained VISTA: the Table 1 and Table 2 analogues on the synthetic world.
 
-Three settings (REFERENCE §6, the paper's Experiments), each prompting the model and scoring with
+Three settings (docs/background.md §6, the paper's Experiments), each prompting the model and scoring with
 the frozen evaluators of `evaluators.py`, never with Stage 2's training classifier:
 
     styled    a seeded sample of the style set's test captions (every style can be drawn), each

@@ -9,7 +9,7 @@ training data, so every evaluation of every model reads the same frozen networks
                          computed in its motion (and text) space.
     StyleEvaluator       a bidirectional GRU classifier of style trained on the style set. It is
                          deliberately a different architecture from Stage 2's convolutional
-                         training-only classifier (REFERENCE §8): SRA must not reward fooling the
+                         training-only classifier (docs/background.md §8): SRA must not reward fooling the
                          network the generator was trained against.
 """
 

@@ -1,4 +1,4 @@
-"""Classifier-free guidance with separate text and style conditions (REFERENCE §4).
+"""Classifier-free guidance with separate text and style conditions (docs/background.md §4).
 
 Every diffusion step evaluates ε under a few conditions (branches) and blends them; ε(t, s) has
 text t and style s, and 0 in a slot means the null condition (zero text vector, zero style token):

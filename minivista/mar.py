@@ -2,7 +2,7 @@
 
 Training: a random fraction r = cos(π/2 · u), u ~ U(0, 1), of a clip's tokens is masked (at least
 one); of those, 10% are replaced by random latents, 88% by a learned mask latent and 2% kept as
-they are (REFERENCE §3). The transformer reads the corrupted sequence with bidirectional attention
+they are (docs/background.md §3). The transformer reads the corrupted sequence with bidirectional attention
 (padding keys masked out), text entering every block through adaLN-Zero (never as a token), and
 returns a context vector z per position; the DiffMLP's loss is taken where tokens were masked.
 

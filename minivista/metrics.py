@@ -5,7 +5,7 @@ in every frame first (Human3.6M's protocol 1, MoMask's reconstruction MPJPE): th
 Without it the root's path counts too. Two motions of different lengths are compared over the
 shorter one.
 
-Foot skating ratio (GMD, SMooDi, VISTA; REFERENCE §6): a foot joint (10 or 11) is in contact at
+Foot skating ratio (GMD, SMooDi, VISTA; docs/background.md §6): a foot joint (10 or 11) is in contact at
 frame t when its height is below 5 cm at t and t+1; frame t skates when a foot in contact moves
 horizontally faster than 0.5 m/s, both at t and on a 5-frame mean. The ratio is skating frames
 over T-1. Padded frames are masked out, a fault of the public code that we do not repeat.
@@ -55,7 +55,7 @@ def mpjpe(predicted: np.ndarray, truth: np.ndarray, align_pelvis: bool = True) -
 
 
 # ---------------------------------------------------------------------------------------------
-# Learned-embedding metrics (REFERENCE §6): inputs are evaluator embeddings, (N, D) arrays
+# Learned-embedding metrics (docs/background.md §6): inputs are evaluator embeddings, (N, D) arrays
 # ---------------------------------------------------------------------------------------------
 
 def _psd_sqrt(matrix: np.ndarray) -> np.ndarray:

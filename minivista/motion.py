@@ -1,6 +1,6 @@
 """The 67-dim motion features of MARDM (HumanML3D's 263 dims 0:67), their inverse, and normalisation.
 
-A motion of T frames of joint positions becomes T-1 frames of features (REFERENCE §1):
+A motion of T frames of joint positions becomes T-1 frames of features (docs/background.md §1):
 
     [0]     root angular velocity about Y: half the change of facing angle per frame
     [1:3]   root X/Z velocity, expressed in the root's facing frame of the next frame (m/frame)

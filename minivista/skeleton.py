@@ -1,7 +1,7 @@
 """The 22-joint HumanML3D skeleton and forward kinematics.
 
 HumanML3D (and so MARDM and VISTA) describe a body by 22 joint positions in metres, Y up, the body
-facing +Z at frame 0, sampled at 20 fps. This file holds the skeleton's fixed facts (REFERENCE §1)
+facing +Z at frame 0, sampled at 20 fps. This file holds the skeleton's fixed facts (docs/background.md §1)
 and one function, `forward_kinematics`, that turns per-joint local rotations into joint positions:
 
     R_j = R_parent(j) @ L_j                  (global rotation of joint j's frame)

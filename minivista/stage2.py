@@ -1,6 +1,6 @@
 """Stage 2 end to end: token data, the three cross-batch passes, training, and loading a trained model.
 
-Each step trains on two datasets that share no samples (REFERENCE §5):
+Each step trains on two datasets that share no samples (docs/background.md §5):
 
     pass 1  content set  text -> tokens, no style            diffusion + decoded-motion SmoothL1
     pass 2  style set    text + its own video's style         diffusion + SmoothL1 + style features
@@ -71,7 +71,7 @@ class Stage2Config:
     content_first_steps: int = 0       # of train.steps, the first ones run pass 1 alone (a third of a step's cost)
     style_reference: str = "own"       # pass 2's style token from the clip's "own" video (the paper) or from "other"
                                        # clips of its style, so that the token cannot tell the denoiser the clip's action
-    drop_both: float = 0.05            # pass 2 CFG dropout (REFERENCE §4)
+    drop_both: float = 0.05            # pass 2 CFG dropout (docs/background.md §4)
     drop_text: float = 0.10
     drop_style: float = 0.10
     classifier: StyleClassifierConfig = field(default_factory=StyleClassifierConfig)

@@ -4,10 +4,10 @@ A 1-D convolution stack over normalised motion features, mean-pooled over the va
 128-d style feature scaled to length sqrt(128) (so an MSE between two features is 2(1 − cos), of
 order one whatever the clip), then a linear layer to the styles. It is trained once on the style set's
 ground-truth motions and frozen; Stage 2's losses compare its *features* of generated and
-reference motion (REFERENCE §5).
+reference motion (docs/background.md §5).
 
 It is deliberately not the classifier that measures SRA: the public code scored style with the
-network it trained against (REFERENCE §8), which rewards fooling that one network. The evaluation
+network it trained against (docs/background.md §8), which rewards fooling that one network. The evaluation
 classifier (`evaluators.py`) has another architecture and is trained separately.
 """
 

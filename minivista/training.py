@@ -31,8 +31,8 @@ from .io import atomic_torch_save
 class TrainConfig:
     steps: int = 3000                  # optimiser steps in all
     lr: float = 2e-4                   # AdamW learning rate, cosine-decayed to 10%
-    weight_decay: float = 1e-5         # AdamW weight decay (REFERENCE §5)
-    betas: tuple = (0.9, 0.99)         # AdamW betas (REFERENCE §5)
+    weight_decay: float = 1e-5         # AdamW weight decay (docs/background.md §5)
+    betas: tuple = (0.9, 0.99)         # AdamW betas (docs/background.md §5)
     grad_clip: float = 1.0             # gradient-norm clip
     ema_decay: float | None = 0.99     # EMA of the weights; None for none
     checkpoint_every: int = 500        # steps between checkpoints (and one at the end)

@@ -68,7 +68,7 @@ VISTA_PRESETS = {
     "ci": VISTAConfig(mar_width=64, mar_depth=1, mar_heads=2, mlp_width=96, content_blocks=2, style_blocks=1,
                       iterations=6, diffusion=DiffusionConfig(sample_steps=10)),
     "small": VISTAConfig(),
-    # REFERENCE §3: 1 transformer layer of width 1024; DiffMLP 1792 wide, 16 content + 8 style blocks;
+    # docs/background.md §3: 1 transformer layer of width 1024; DiffMLP 1792 wide, 16 content + 8 style blocks;
     # CLIP's 512-d text; a DualAE of width 512 (its latent 512, pooled 1024).
     "paper": VISTAConfig(token_dim=512, text_dim=512, pooled_dim=1024, mar_width=1024, mar_depth=1, mar_heads=16,
                          mlp_width=1792, content_blocks=16, style_blocks=8),
@@ -83,7 +83,7 @@ class VISTA(nn.Module):
             raise ValueError(f"the DualAE's latent ({dualae.config.latent_dim}) and style token "
                              f"({dualae.config.style_token_dim}) must match token_dim={c.token_dim}, style_dim={c.style_dim}")
         self.dualae = dualae
-        # Stage 1's encoders stay frozen; its decoder is fine-tuned on generated tokens (REFERENCE §5).
+        # Stage 1's encoders stay frozen; its decoder is fine-tuned on generated tokens (docs/background.md §5).
         for module in (dualae.motion_encoder, dualae.video_encoder, dualae.style_mlp, dualae.style_head, dualae.token_head):
             module.requires_grad_(False)
         self.style_mlp = copy.deepcopy(dualae.style_mlp).requires_grad_(True)  # starts from Stage 1's

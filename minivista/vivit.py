@@ -144,7 +144,7 @@ class ViViT(nn.Module):
     # -----------------------------------------------------------------------------------------
 
     def load_hf_state_dict(self, state_dict: dict) -> None:
-        """Load a `transformers.VivitModel` state dict: the hub's names (REFERENCE §7, transformers 4)
+        """Load a `transformers.VivitModel` state dict: the hub's names (docs/background.md §7, transformers 4)
         or transformers 5's renamed ones; a `vivit.` prefix (VivitForVideoClassification) is dropped."""
         ours = {}
         for name, tensor in state_dict.items():

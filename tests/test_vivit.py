@@ -18,7 +18,7 @@ def test_golden_against_transformers_vivit(renamed):
     torch.manual_seed(0)
     reference = transformers.VivitModel(hf_config, add_pooling_layer=False).eval()
     state = reference.state_dict()
-    if renamed:  # the hub checkpoint's (transformers 4) names, as REFERENCE §7 lists them
+    if renamed:  # the hub checkpoint's (transformers 4) names, as docs/background.md §7 lists them
         old = {"attention.q_proj": "attention.attention.query", "attention.k_proj": "attention.attention.key",
                "attention.v_proj": "attention.attention.value", "attention.o_proj": "attention.output.dense",
                "mlp.fc1": "intermediate.dense", "mlp.fc2": "output.dense"}
