@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .evaluation import Evaluators, EvaluationConfig, Setting, sample_motions, score
+from .evaluation import Evaluators, EvaluationConfig, Setting, sample_motions, score, setting_guidance
 from .evaluators import embed_motions
 from .guidance import Guidance
 from .probes import linear_probe
@@ -96,7 +96,7 @@ def learning_curve(snapshots: list[Path], settings: dict[str, Setting], guidance
     curve = []
     for path in snapshots:
         model = load_vista(path)
-        base = score(sample_motions(model, settings["base"], Guidance("2way", guidance.s_text), text_encoder, config, seed),
+        base = score(sample_motions(model, settings["base"], setting_guidance("base", guidance), text_encoder, config, seed),
                      settings["base"], evaluators, text_encoder, data, config.group, seed)
         transfer = operating_points(model, settings["transfer"], [guidance], evaluators, text_encoder, data, config, seed)[0]
         step = int(path.stem.split("-")[-1])

@@ -14,6 +14,7 @@ over T-1. Padded frames are masked out, a fault of the public code that we do no
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from .skeleton import FPS
 
@@ -146,5 +147,4 @@ def mean_interval(values) -> tuple[float, float]:
     values = np.asarray(values, np.float64)
     if len(values) < 2:
         return float(values.mean()), float("nan")
-    from scipy.stats import t as student_t
     return float(values.mean()), float(student_t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
