@@ -9,7 +9,8 @@ the fp32 rate; `--precision bf16` (the small preset's "auto" on a chip with bf16
 same steps under bf16 autocast, and its fraction is still of the fp32 rate. Two copies started
 side by side with `--threads 1` measure what `reproduce`'s two worker processes get. `--passes`
 also prints the median ms of a step with every pass and the cycle, without the cycle, and of pass 1
-alone (what a `content_first_steps` step costs).
+alone. The preset's whole Stage 2 run is projected from pass 1's median for its content-first
+steps and the mean step for the rest; budget (issue 17): 25 minutes at the small scale.
 Last line: train_samples_per_s=<x> flops_fraction=<x>
 """
 
@@ -95,17 +96,25 @@ def main():
     print(f"{args.precision} step: {seconds * 1000:.0f} ms, {step_flops / 1e9:.1f} GFLOP (no cycle {flops[0] / 1e9:.1f}, "
           f"with cycle {flops[1] / 1e9:.1f}), {torch.get_num_threads()} threads")
     print(f"fp32 matmul rate: {rate / 1e9:.1f} GFLOP/s; achieved: {achieved / 1e9:.1f} GFLOP/s")
-    print(f"Stage 2 at {scale.name}: {config.train.steps} steps would take {config.train.steps * seconds / 60:.1f} min "
-          f"(budget 20 min)")
-    if args.passes:  # what a step costs with the cycle, without it, and with pass 1 alone (content_first_steps)
-        pass_1 = replace(config, use_style_pass=False, use_cycle_pass=False)
-        for name, variant, run_cycle in (("full", config, True), ("no_cycle", config, False), ("pass1", pass_1, False)):
-            times = []
-            for batch in fixed:
-                begin = time.perf_counter()
-                step(batch, run_cycle, variant)
-                times.append(time.perf_counter() - begin)
-            print(f"step_ms_{name}={1000 * np.median(times):.0f}")
+    pass_1 = replace(config, use_style_pass=False, use_cycle_pass=False)
+    mixes = {"full": (config, True), "no_cycle": (config, False), "pass1": (pass_1, False)}
+    step_ms = {}
+    for name, (variant, run_cycle) in mixes.items():
+        if name != "pass1" and not args.passes:
+            continue
+        times = []
+        for batch in fixed:
+            begin = time.perf_counter()
+            step(batch, run_cycle, variant)
+            times.append(time.perf_counter() - begin)
+        step_ms[name] = 1000 * float(np.median(times))
+        if args.passes:  # what a step costs with the cycle, without it, and with pass 1 alone (content_first_steps)
+            print(f"step_ms_{name}={step_ms[name]:.0f}")
+    # The preset's run: its content-first steps at pass 1's cost, the rest at the mean step's (cycle half the time).
+    content_first = config.content_first_steps
+    minutes = (content_first * step_ms["pass1"] / 1000 + (config.train.steps - content_first) * seconds) / 60
+    print(f"Stage 2 at {scale.name}: {config.train.steps} steps ({content_first} of pass 1 alone) would take {minutes:.1f} min "
+          f"(budget 25 min); stage2_run_min={minutes:.1f}")
     print(f"train_samples_per_s={samples / seconds:.2f} flops_fraction={achieved / rate:.3f}")
 
 

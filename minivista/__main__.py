@@ -209,7 +209,7 @@ def evaluate_job(args) -> dict:
     if args.s_style_sweep:
         table2 = []  # Table 2 for this checkpoint, by `reproduce`'s recipe at --s-text
         for s_style in args.s_style_sweep:
-            _, _, guidance, which, replications = table2_task(s_style, args.s_text)
+            _, _, guidance, which, replications = table2_task(s_style, config.sweep_replications, args.s_text)
             table2.append(table2_row(s_style, evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config,
                                                              args.seed, which=which, replications=replications)))
         output.update({"s_text": args.s_text, "replications": replications, "table2": table2,

@@ -41,14 +41,15 @@ class EvaluationConfig:
     styled_count: int = 96             # styled prompts per replication
     transfer_count: int = 96           # transfer pairs per replication
     base_count: int = 96               # content prompts per replication
-    replications: int = 3              # sampling seeds per figure
+    replications: int = 3              # sampling seeds per Table 1 figure of VISTA
+    sweep_replications: int = 2        # sampling seeds per ablation row, Table 2 point and operating-point candidate
     group: int = 32                    # R-Precision group size
     precision: str = "auto"            # of sampling (training.py): bf16 where the chip has bf16 units; scoring is fp32
     evaluator: EvaluatorConfig = EvaluatorConfig()
 
 
 EVALUATION_PRESETS = {
-    "ci": EvaluationConfig(styled_count=32, transfer_count=32, base_count=32, replications=1, group=8,
+    "ci": EvaluationConfig(styled_count=32, transfer_count=32, base_count=32, replications=1, sweep_replications=1, group=8,
                            evaluator=EvaluatorConfig(steps=150, batch=32)),
     "small": EvaluationConfig(),
 }
@@ -140,15 +141,14 @@ def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> di
     styled = Setting([c.captions[0] for c in styled_clips], [reference(c.style, c.id, k) for k, c in enumerate(styled_clips)],
                      [clip_frames(len(c.motion)) for c in styled_clips], np.array([c.style for c in styled_clips]),
                      [c.motion for c in data.style["test"]], None, [c.motion for c in styled_clips])
-    # The transfer set is never trained on, so every split of it is held out.
-    pairs = []
-    for split in ("test", "val", "train"):
-        transfer_set, split_pairs = transfer_pairs(world_dir(scale) / "transfer", split, tuple(data.styles))
-        pairs += split_pairs
-    pairs = [p for p in pairs if data.styles.index(p[1].style) in by_style]
-    pairs = seeded_subset(pairs, config.transfer_count, scale.seed)  # the list is ordered source by source
-    truths = [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs]
-    transfer = Setting([source.captions[0].text for source, _ in pairs],
+    # The transfer set is never trained on. Its test sources are the transfer setting; its val
+    # sources (every fifth, data_synth/world.py) are transfer_val, where an operating point is chosen.
+    def transfer_setting(split):
+        transfer_set, pairs = transfer_pairs(world_dir(scale) / "transfer", split, tuple(data.styles))
+        pairs = [p for p in pairs if data.styles.index(p[1].style) in by_style]
+        pairs = seeded_subset(pairs, config.transfer_count, scale.seed)  # the list is ordered source by source
+        truths = [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs]
+        return Setting([source.captions[0].text for source, _ in pairs],
                        [reference(data.styles.index(truth.style), None, k) for k, (_, truth) in enumerate(pairs)],
                        [clip_frames(len(truth.features)) for _, truth in pairs],
                        np.array([data.styles.index(truth.style) for _, truth in pairs]),
@@ -156,7 +156,7 @@ def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> di
     base_clips = seeded_subset(data.content["test"], config.base_count, scale.seed)
     base = Setting([c.captions[0] for c in base_clips], [None] * len(base_clips), [clip_frames(len(c.motion)) for c in base_clips],
                    None, [c.motion for c in data.content["test"]], None, [c.motion for c in base_clips])
-    return {"styled": styled, "transfer": transfer, "base": base}
+    return {"styled": styled, "transfer": transfer_setting("test"), "base": base, "transfer_val": transfer_setting("val")}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -191,10 +191,17 @@ def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluator
 
 def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
                         group: int) -> dict:
-    """The same metrics on each prompt's own held-out ground truth: the floor every model is read against."""
-    return {name: summarise([score([torch.from_numpy(m) for m in setting.prompt_motions], setting, evaluators, text_encoder,
-                                   data, group, seed=0)])
-            for name, setting in settings.items()}
+    """The same metrics on each prompt's own held-out ground truth: the floor every model is read
+    against. `fid_split_half` is FID between two random halves of the setting's real motions: what
+    FID reads between two samples of one distribution at this sample size, the floor of FID."""
+    scores = {}
+    for name, setting in settings.items():
+        scores[name] = summarise([score([torch.from_numpy(m) for m in setting.prompt_motions], setting, evaluators, text_encoder,
+                                        data, group, seed=0)])
+        real = embed_motions(evaluators.text_motion, setting.real_motions)
+        halves = np.array_split(np.random.default_rng(0).permutation(len(real)), 2)
+        scores[name]["fid_split_half"] = fid(real[halves[0]], real[halves[1]])
+    return scores
 
 
 def setting_guidance(name: str, guidance: Guidance) -> Guidance:

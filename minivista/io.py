@@ -1,7 +1,8 @@
 """Atomic writes: every artifact goes to a temporary file in its folder, then is renamed.
 
 A rename within one file system is atomic, so a reader sees either the old file or the whole new
-one, never half a file, even if the writer is killed in the middle.
+one, never half a file, even if the writer is killed in the middle. The file gets the permissions
+an ordinary `open` would give it (0666 less the umask), not mkstemp's private 0600.
 """
 
 from __future__ import annotations
@@ -24,11 +25,18 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             file.write(data)
             file.flush()
             os.fsync(file.fileno())
+        os.chmod(temporary, 0o666 & ~_umask())
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # reading the umask sets it; put it straight back
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -2,17 +2,24 @@
 
 Runs (each cached in its own run folder, so a second call only evaluates):
     VISTA            the scale's Stage 2 preset on the default DualAE
-    ablation: none   VISTA again, trained for the ablations' shorter budget (ABLATION_STEPS)
-    no cycle         pass 3 off                                            } each at the
-    mean pooling     a DualAE with mean-only pooling, and Stage 2 on it    } ablations'
-    early fusion     style through the transformer's adaLN                 } budget, read
-    no schedule      every style block at weight 1                         } against "none"
+    content trunk    VISTA's own state at the end of its content-first steps (pass 1 alone), kept
+    ablation: none   the full method for the ablations' budget (ABLATION_STEPS after the trunk)
+    no cycle         pass 3 off                                } each continues the trunk
+    no schedule      every style block at weight 1             } for ABLATION_STEPS
+    mean pooling     a DualAE with mean-only pooling, and Stage 2 on it   } other tokens or another
+    early fusion     style through the transformer's adaLN                } model: each trains its
+                                                                          } own content-first steps
+The ablations concern the style pathway; those that share VISTA's model and tokens share its
+content-first work, and every ablation is read against "ablation: none".
 
 Table 1 rows: GT (held-out ground truth), VISTA-2way (s = 4.5), VISTA-3way (s_text 4.5,
-s_style 2.0), VISTA-3way with s_style 0 (the same model with its style dial at zero), and the
-ablation rows at 2-way s = 4.5. Table 2: s_style 1..5 at s_text 4.5 (3-way).
-Outputs: results.json, results.md and two plots in --out, with seeds, sample counts, package
-versions and wall time.
+s_style 2.0), VISTA-recommended (of OPERATING_POINTS, the one with the highest transfer joint on
+transfer_val: the transfer set's val sources, disjoint from the test sources that the transfer
+setting reads), VISTA-3way with s_style 0 (the style dial at zero), and the ablation rows at 2-way
+s = 4.5. Table 2: s_style 1..5 at s_text 4.5 (3-way). VISTA's rows are sampled from `replications`
+seeds; ablations, Table 2 and the candidates from `sweep_replications`. A run's training seconds
+include those of the trunk it continues. Outputs: results.json, results.md and two plots in --out,
+with seeds, sample counts, package versions and wall time.
 
 On a CPU the runs and the evaluators train, and the rows are sampled, in `workers` processes of
 cores / workers threads each: two single-thread processes do 1.2x the work of one process on
@@ -44,18 +51,23 @@ from .evaluation import (evaluation_config, evaluators_for, ground_truth_scores,
 from .guidance import Guidance
 from .io import atomic_write_json, atomic_write_text
 from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
-from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder, prepare_data, run_dir, stage1_model,
+from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder, prepare_data, run_dir, stage1_model, trunk_path,
                      style_classifier, train_vista)
 
 ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
+FROM_TRUNK = ("none", "no cycle", "no schedule")  # VISTA's model and tokens: they continue its content trunk
+TRUNK = "content trunk"
 REFERENCE_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
+RECOMMENDED_ROW = "VISTA-recommended"
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
-# Stage 2 steps of every ablation run and of its reference: 300 of the small preset's 1000 keeps the
-# whole reproduction within an hour on two cores on a slow day (at 400 it took 54.0 min, then 60.9
-# on a day when every step was 10% slower), and a shorter run has not yet saturated SRA, so what a
-# switch costs still shows.
-ABLATION_STEPS = {"ci": 30, "small": 300}
+# Steps of every ablation run and of its reference after the content-first steps: 300 full steps
+# (about 6 min on one thread) keep the whole reproduction within 90 minutes on two cores.
+ABLATION_STEPS = {"ci": 20, "small": 300}
+# Where the recommended operating point is looked for (on transfer_val): the paper's 2-way s = 4.5,
+# a gentler 2-way, and 3-way points that trade text guidance for style guidance.
+OPERATING_POINTS = (Guidance("2way", 2.5), Guidance("2way", 4.5), Guidance("3way", 2.0, 3.0), Guidance("3way", 2.0, 5.0),
+                    Guidance("3way", 3.0, 4.0), Guidance("3way", 4.5, 5.0))
 
 
 def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
@@ -74,17 +86,36 @@ def mean_pooling_stage1(scale: Scale) -> tuple[Stage1Config, Path]:
     return stage1, stage1_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
 
 
-def run_plan(scale: Scale) -> dict[str, tuple[Stage2Config, Path, Path]]:
-    """Every run the tables need: name -> (Stage 2 config, its folder, its Stage 1 checkpoint)."""
+@dataclass(frozen=True)
+class PlannedRun:
+    config: Stage2Config
+    folder: Path                       # its run folder (checkpoint.pt inside)
+    stage1: Path                       # the DualAE checkpoint it reads
+    trunk: Path | None = None          # the kept state it starts from (None: it trains from step 0)
+
+
+def run_plan(scale: Scale) -> dict[str, PlannedRun]:
+    """Every run the tables need, by name."""
     config = STAGE2_PRESETS[scale.name]
-    short = replace(config, train=replace(config.train, steps=ABLATION_STEPS[scale.name]))
+    short = replace(config, train=replace(config.train, steps=config.content_first_steps + ABLATION_STEPS[scale.name]))
     default_stage1 = stage1_run_dir(scale) / "checkpoint.pt"
-    plan = {"VISTA": (config, run_dir(scale, "vista", config, default_stage1), default_stage1)}
+    vista_folder = run_dir(scale, "vista", config, default_stage1)
+    plan = {"VISTA": PlannedRun(config, vista_folder, default_stage1)}
     for name in ("none",) + ABLATIONS:
         variant = ablation_config(name, short)
         stage1 = mean_pooling_stage1(scale)[1] if name == "mean pooling" else default_stage1
-        plan[name] = (variant, run_dir(scale, "vista-" + name.replace(" ", "-"), variant, stage1), stage1)
+        trunk = trunk_path(vista_folder, config) if name in FROM_TRUNK and config.content_first_steps else None
+        folder = run_dir(scale, "vista-" + name.replace(" ", "-") + ("-from-trunk" if trunk else ""), variant, stage1)
+        plan[name] = PlannedRun(variant, folder, stage1, trunk)
     return plan
+
+
+def train_run(scale: Scale, name: str, device: str = "cpu", progress: bool = False, until: int | None = None):
+    """Train (or load) one run of the plan, from its trunk where it has one; its Trainer."""
+    run = run_plan(scale)[name]
+    trainer, _, _ = train_vista(scale, run.config, out=run.folder, device=device, progress=progress, stage1_checkpoint=run.stage1,
+                                data=prepared_data(scale, run.stage1, device), until=until, trunk=run.trunk)
+    return trainer
 
 
 # ---------------------------------------------------------------------------------------------
@@ -118,7 +149,7 @@ def classifier_job(scale: Scale, device: str, threads: int) -> dict:
     `python -m minivista train` and this pool read the same classifier. The DualAE's tokens depend
     on it too, so they are made first, on this worker's own threads, as every other worker makes
     them: a run's weights must not depend on which worker trained it."""
-    data = prepared_data(scale, run_plan(scale)["VISTA"][2], device)
+    data = prepared_data(scale, run_plan(scale)["VISTA"].stage1, device)
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -136,23 +167,26 @@ def mean_pooling_dualae_job(scale: Scale, device: str, progress: bool) -> dict[s
 
 
 def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str, float]:
-    """Train one Stage 2 run of the plan; its training seconds by name."""
-    config, out, stage1_checkpoint = run_plan(scale)[name]
-    trainer, _, _ = train_vista(scale, config, out=out, device=device, progress=progress, stage1_checkpoint=stage1_checkpoint,
-                                data=prepared_data(scale, stage1_checkpoint, device))
-    return {name: round(trainer.seconds, 1)}
+    """Train one Stage 2 run of the plan; its training seconds by name (its trunk's included)."""
+    return {name: round(train_run(scale, name, device, progress).seconds, 1)}
+
+
+def trunk_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
+    """VISTA's run up to the end of its content-first steps, where it keeps its state for the ablations."""
+    trainer = train_run(scale, "VISTA", device, progress, until=STAGE2_PRESETS[scale.name].content_first_steps)
+    return {TRUNK: round(trainer.seconds, 1)}
 
 
 def data_and_settings(scale: Scale, run: str, device: str):
     """A run's DualAE tokens and prompts, and the evaluation settings drawn from them."""
-    stage1_checkpoint = run_plan(scale)[run][2]
+    stage1_checkpoint = run_plan(scale)[run].stage1
     data = prepared_data(scale, stage1_checkpoint, device)
     return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, evaluation_config(scale)))
 
 
 def shared_evaluators(scale: Scale, device: str):
     """Trained (or loaded from their cache) on the default DualAE's ground truth."""
-    data = prepared_data(scale, run_plan(scale)["VISTA"][2], device)
+    data = prepared_data(scale, run_plan(scale)["VISTA"].stage1, device)
     return cached(("evaluators", scale), lambda: evaluators_for(scale, data, evaluation_config(scale).evaluator, device))
 
 
@@ -174,36 +208,67 @@ def ground_truth_job(scale: Scale, device: str) -> dict:
 def sample_job(scale: Scale, unit: tuple, device: str) -> dict:
     """Sample and score one unit (run, guidance, setting, replication): that replication's metrics."""
     run, guidance, setting, replication = unit
-    folder = run_plan(scale)[run][1]
+    folder = run_plan(scale)[run].folder
     data, settings = data_and_settings(scale, run, device)
     model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
     return sample_setting(model, settings[setting], guidance, shared_evaluators(scale, device), shared_text_encoder(scale), data,
                           evaluation_config(scale), scale.seed, replication)
 
 
-def evaluation_tasks() -> list[tuple]:
-    """(row, run, guidance, settings, replications or None for the preset's) of every sampled row."""
-    two_way = Guidance("2way", 4.5)
-    tasks = [("VISTA-2way", "VISTA", two_way, ("styled", "transfer", "base"), None),
-             ("VISTA-3way", "VISTA", Guidance("3way", 4.5, 2.0), ("styled", "transfer", "base"), None),
-             (NO_STYLE_ROW, "VISTA", Guidance("3way", 4.5, 0.0), ("styled", "transfer"), 1)]
-    tasks += [(f"ablation: {name}", name, two_way, ("styled", "transfer", "base"), 1) for name in ("none",) + ABLATIONS]
-    return tasks + [table2_task(s_style) for s_style in TABLE2_STYLE_SCALES]
+def candidate_units(config) -> list[tuple]:
+    """The sampling units of the operating-point search: each candidate on transfer_val."""
+    return [("VISTA", guidance, "transfer_val", replication) for guidance in OPERATING_POINTS
+            for replication in range(config.sweep_replications)]
 
 
-def table2_task(s_style: float, s_text: float = 4.5) -> tuple:
-    """Table 2's recipe at one s_style: 3-way at s_text, the styled and transfer settings, one replication."""
-    return (f"s_style={s_style:g}", "VISTA", Guidance("3way", s_text, s_style), ("styled", "transfer"), 1)
+def recommended_operating_point(candidates: dict[Guidance, list[dict]]) -> Guidance:
+    """The candidate with the highest mean transfer joint (content and style of one motion at once);
+    ties go to the higher R-P3, then to the earlier candidate."""
+    def merit(guidance):
+        runs = candidates[guidance]
+        return (round(float(np.mean([r["joint"] for r in runs])), 9), round(float(np.mean([r["r_precision"][2] for r in runs])), 9))
+    return max(candidates, key=merit)
 
 
-def row_units(task: tuple, replications: int) -> dict[str, list[tuple]]:
+def recommended_job(scale: Scale, device: str, needed: dict) -> dict:
+    """Choose the operating point on transfer_val from the candidates' units, then sample VISTA's
+    three settings at it from the Table 1 seeds: the VISTA-recommended row's replications."""
+    config = evaluation_config(scale)
+    candidates: dict[Guidance, list[dict]] = {}
+    for unit in candidate_units(config):
+        candidates.setdefault(unit[1], []).append(needed[unit_name(unit)])
+    chosen = recommended_operating_point(candidates)
+    runs = {name: [sample_job(scale, ("VISTA", setting_guidance(name, chosen), name, replication), device)
+                   for replication in range(config.replications)] for name in ("styled", "transfer", "base")}
+    selection = [{"guidance": asdict(guidance), "transfer_val_joint": float(np.mean([r["joint"] for r in results])),
+                  "transfer_val_rp3": float(np.mean([r["r_precision"][2] for r in results])),
+                  "transfer_val_sra": float(np.mean([r["sra"]["top1"] for r in results]))} for guidance, results in candidates.items()]
+    return {"guidance": asdict(chosen), "runs": runs, "selection": selection}
+
+
+def evaluation_tasks(config) -> list[tuple]:
+    """(row, run, guidance, settings, replications) of every sampled row but the recommended one."""
+    two_way, table1, sweep = Guidance("2way", 4.5), config.replications, config.sweep_replications
+    tasks = [("VISTA-2way", "VISTA", two_way, ("styled", "transfer", "base"), table1),
+             ("VISTA-3way", "VISTA", Guidance("3way", 4.5, 2.0), ("styled", "transfer", "base"), table1),
+             (NO_STYLE_ROW, "VISTA", Guidance("3way", 4.5, 0.0), ("styled", "transfer"), table1)]
+    tasks += [(f"ablation: {name}", name, two_way, ("styled", "transfer", "base"), sweep) for name in ("none",) + ABLATIONS]
+    return tasks + [table2_task(s_style, sweep) for s_style in TABLE2_STYLE_SCALES]
+
+
+def table2_task(s_style: float, replications: int, s_text: float = 4.5) -> tuple:
+    """Table 2's recipe at one s_style: 3-way at s_text, the styled and transfer settings."""
+    return (f"s_style={s_style:g}", "VISTA", Guidance("3way", s_text, s_style), ("styled", "transfer"), replications)
+
+
+def row_units(task: tuple) -> dict[str, list[tuple]]:
     """Each setting of a row -> its sampling units (run, guidance, setting, replication).
 
     A unit is what `evaluate_model` samples for one setting and seed, so rows that share one share
     its samples: VISTA-3way's base is VISTA-2way's (setting_guidance), and Table 2 at s_style 2 is
-    VISTA-3way's first replication. The schedule samples each unit once."""
-    _, run, guidance, which, reps = task
-    return {name: [(run, setting_guidance(name, guidance), name, replication) for replication in range(reps or replications)]
+    VISTA-3way's first replications. The schedule samples each unit once."""
+    _, run, guidance, which, replications = task
+    return {name: [(run, setting_guidance(name, guidance), name, replication) for replication in range(replications)]
             for name in which}
 
 
@@ -223,6 +288,7 @@ class Job:
     args: tuple
     cost: float                        # its work, in Stage 2 steps of the full method on one thread
     needs: tuple = ()                  # names of the jobs that must finish before it starts
+    given_needs: bool = False          # whether it is called with {need: result} after its args
 
 
 # Measured on one thread here (2026-12-13): a Stage 2 step of the full method 1.3 s, the evaluators
@@ -232,6 +298,7 @@ class Job:
 EVALUATORS_COST = 500
 SAMPLING_COST = 16
 CLASSIFIER_COST = 40
+PASS1_COST = 0.3  # a step of pass 1 alone, in full steps (0.37 s against 1.14 s with the cycle half the time)
 MEAN_POOLING_DUALAE = "mean pooling DualAE"
 
 
@@ -239,19 +306,30 @@ def sampling_cost(unit: tuple) -> float:
     return SAMPLING_COST * (1.5 if unit[1].mode.startswith("3way") else 1.0)
 
 
-def reproduction_jobs(scale: Scale, device: str, progress: bool, replications: int, classifier_threads: int = 1) -> dict[str, Job]:
-    """Every run (after the classifier), the evaluators, the GT row, and each sampling unit of the
-    tables, which waits for its run and the evaluators."""
+def reproduction_jobs(scale: Scale, device: str, progress: bool, classifier_threads: int = 1) -> dict[str, Job]:
+    """Every run (after the classifier; the trunk's continuations after it), the evaluators, the GT
+    row, and each sampling unit of the tables, which waits for its run and the evaluators."""
+    config = evaluation_config(scale)
+    content_first = STAGE2_PRESETS[scale.name].content_first_steps
     jobs = {"classifier": Job(classifier_job, (scale, device, classifier_threads), CLASSIFIER_COST),
             MEAN_POOLING_DUALAE: Job(mean_pooling_dualae_job, (scale, device, progress), STAGE1_PRESETS[scale.name].train.steps / 4),
             "evaluators": Job(evaluators_job, (scale, device), EVALUATORS_COST),
             "GT": Job(ground_truth_job, (scale, device), SAMPLING_COST, needs=("evaluators",))}
-    for name, (config, _, _) in run_plan(scale).items():
+    if content_first:
+        jobs[TRUNK] = Job(trunk_job, (scale, device, progress), content_first * PASS1_COST, ("classifier",))
+    for name, run in run_plan(scale).items():
         needs = ("classifier", MEAN_POOLING_DUALAE) if name == "mean pooling" else ("classifier",)
-        jobs[name] = Job(train_job, (scale, name, device, progress), config.train.steps, needs)
-    for task in evaluation_tasks():
-        for unit in (unit for units in row_units(task, replications).values() for unit in units):
-            jobs[unit_name(unit)] = Job(sample_job, (scale, unit, device), sampling_cost(unit), needs=(unit[0], "evaluators"))
+        cost = run.config.train.steps - content_first  # its full steps, then its own content-first ones, if any
+        if (name == "VISTA" or run.trunk is not None) and content_first:
+            needs = (TRUNK,)
+        else:
+            cost += PASS1_COST * content_first
+        jobs[name] = Job(train_job, (scale, name, device, progress), cost, needs)
+    units = [unit for task in evaluation_tasks(config) for rows in row_units(task).values() for unit in rows]
+    for unit in units + candidate_units(config):
+        jobs[unit_name(unit)] = Job(sample_job, (scale, unit, device), sampling_cost(unit), needs=(unit[0], "evaluators"))
+    jobs[RECOMMENDED_ROW] = Job(recommended_job, (scale, device), 9 * 1.5 * SAMPLING_COST,
+                                needs=tuple(unit_name(unit) for unit in candidate_units(config)), given_needs=True)
     return jobs
 
 
@@ -299,7 +377,8 @@ def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: in
         ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)), key=lambda name: -priority[name])
         for name in ready[:workers - len(running)]:
             job = waiting.pop(name)
-            running[submit(job.function, *job.args)] = name
+            args = job.args + ({need: results[need] for need in job.needs},) if job.given_needs else job.args
+            running[submit(job.function, *args)] = name
         done, _ = wait(running, return_when=FIRST_COMPLETED)
         for future in done:
             name = running.pop(future)
@@ -331,7 +410,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     threads = max(1, torch.get_num_threads() // workers) if workers > 1 else None
     plan = run_plan(scale)
     stage1_model(scale, device)  # the default DualAE (trained here if missing), before workers read it
-    jobs = reproduction_jobs(scale, device, progress and workers == 1, config.replications,  # one bar at a time
+    jobs = reproduction_jobs(scale, device, progress and workers == 1,  # one bar at a time
                              classifier_threads=torch.get_num_threads())
 
     def report(name, seconds):
@@ -343,26 +422,35 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     scheduled = time.perf_counter() - start
     with pool or nullcontext():
         done, finished_at = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
-    training_jobs = [MEAN_POOLING_DUALAE, *plan]
+    training_jobs = [MEAN_POOLING_DUALAE, *plan] + ([TRUNK] if TRUNK in jobs else [])
     run_seconds = {name: seconds for job in training_jobs for name, seconds in done[job].items()}
     evaluations = {"GT": done["GT"]["scores"]}
-    for task in evaluation_tasks():
+    for task in evaluation_tasks(config):
         evaluations[task[0]] = {setting: summarise([done[unit_name(unit)] for unit in units])
-                                for setting, units in row_units(task, config.replications).items()}
+                                for setting, units in row_units(task).items()}
+    recommended = done[RECOMMENDED_ROW]
+    evaluations[RECOMMENDED_ROW] = {setting: summarise(runs) for setting, runs in recommended["runs"].items()}
     table2 = [table2_row(s_style, evaluations.pop(f"s_style={s_style:g}")) for s_style in TABLE2_STYLE_SCALES]
     table1 = {name: table1_row(result) for name, result in evaluations.items()}
+    table1[RECOMMENDED_ROW]["guidance"] = recommended["guidance"]
+    for name, scores in done["GT"]["scores"].items():
+        if name in ("styled", "transfer", "base"):
+            table1["GT"][f"{name}_fid_floor"] = scores["fid_split_half"]
     report_of_evaluators = done["evaluators"]["report"]
+    seconds = {"training": round(scheduled + max(finished_at[job] for job in training_jobs), 1),
+               "total": round(time.perf_counter() - start, 1), "each_run_when_trained": run_seconds,
+               "evaluators_in_this_call": done["evaluators"]["seconds"]}
     results = {
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
-        "samples": done["GT"]["samples"], "replications": config.replications,
-        "steps": {"VISTA": plan["VISTA"][0].train.steps, "ablations": ABLATION_STEPS[scale.name]},
+        "samples": done["GT"]["samples"], "replications": {"table1": config.replications, "sweeps": config.sweep_replications},
+        "steps": {"VISTA": plan["VISTA"].config.train.steps, "content_first": plan["VISTA"].config.content_first_steps,
+                  "ablations_after_content_first": ABLATION_STEPS[scale.name]},
+        "recommended": {"guidance": recommended["guidance"], "chosen_on": "transfer_val (highest joint)",
+                        "candidates": recommended["selection"]},
         "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,
-        "targets": targets(table1, table2, report_of_evaluators), "versions": versions(),
+        "targets": targets(table1, table2, report_of_evaluators, seconds), "versions": versions(),
         "processes": {"workers": workers, "threads_each": threads or torch.get_num_threads()},
-        "seconds": {"training": round(scheduled + max(finished_at[job] for job in training_jobs), 1),
-                    "total": round(time.perf_counter() - start, 1), "each_run_when_trained": run_seconds,
-                    "evaluators_in_this_call": done["evaluators"]["seconds"]},
-        "config": asdict(config),
+        "seconds": seconds, "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "results.json", _plain(results))
@@ -411,16 +499,32 @@ def table2_spearman(table2: list) -> dict:
     return {name: spearman(scales, values) if None not in values else None for name, values in columns.items()}
 
 
-def targets(table1: dict, table2: list, report: dict) -> dict:
-    """Issue 5's targets at the small scale, each with its value."""
-    correlation = table2_spearman(table2)
-    return {
-        "gt_sra >= 0.95": report["style"]["ground_truth_sra"],
-        "vista_2way_styled_sra >= 0.80": table1["VISTA-2way"]["styled_sra"],
-        "vista_2way_transfer_sra >= 0.60": table1["VISTA-2way"]["transfer_sra"],
-        "spearman(sra, s_style) >= 0.9": correlation["styled_sra"],
-        "spearman(rp3, s_style) < 0": correlation["styled_rp3"],
-    }
+def target(value, threshold: float, at_least: bool = True) -> dict:
+    met = None if value is None else (value >= threshold if at_least else value <= threshold)
+    return {"value": value, "threshold": threshold, "met": met}
+
+
+def targets(table1: dict, table2: list, report: dict, seconds: dict) -> dict:
+    """The small scale's targets (issues 5 and 17), each with its value, threshold and whether it is met."""
+    truth, correlation = table1["GT"], table2_spearman(table2)
+    out = {"gt_sra >= 0.95": target(report["style"]["ground_truth_sra"], 0.95),
+           "VISTA-2way base_rp3 >= 0.85 GT": target(table1["VISTA-2way"]["base_rp3"], 0.85 * truth["base_rp3"])}
+    for row in ("VISTA-2way", RECOMMENDED_ROW):
+        figures = table1[row]
+        out.update({f"{row} transfer_rp3 >= 0.75 GT": target(figures["transfer_rp3"], 0.75 * truth["transfer_rp3"]),
+                    f"{row} transfer_sra >= 0.70": target(figures["transfer_sra"], 0.70),
+                    f"{row} transfer_joint >= 0.60 GT": target(figures["transfer_joint"], 0.60 * truth["transfer_joint"]),
+                    f"{row} styled_rp3 >= 0.75 GT": target(figures["styled_rp3"], 0.75 * truth["styled_rp3"]),
+                    f"{row} styled_sra >= 0.80": target(figures["styled_sra"], 0.80)})
+    skating = [table1[row][f"{setting}_skating"] for row in ("VISTA-2way", "VISTA-3way", RECOMMENDED_ROW)
+               for setting in ("styled", "transfer", "base")]
+    sweep = [row["styled_sra"] for row in table2]
+    out.update({"skating of VISTA's rows, every setting <= 0.08": target(max(skating), 0.08, at_least=False),
+                "spearman(styled_sra, s_style) >= 0.9": target(correlation["styled_sra"], 0.9),
+                "spearman(styled_rp3, s_style) < 0": target(correlation["styled_rp3"], 0.0, at_least=False),
+                "Table 2 styled SRA span >= 0.20": target(max(sweep) - min(sweep), 0.20),
+                "reproduce minutes <= 90": target(seconds["total"] / 60, 90, at_least=False)})
+    return out
 
 
 def _plain(value):
@@ -453,9 +557,13 @@ def markdown(results: dict) -> str:
         return f"{scale * value:.{digits}f}{spread}"
     steps = results["steps"]
     lines = [f"# minivista reproduction ({results['scale']} scale, seed {results['seed']}, {results['date']})", "",
-             f"Samples per setting: {results['samples']}; replications (VISTA rows): {results['replications']}. "
-             f"VISTA trained {steps['VISTA']} Stage 2 steps; every ablation row, \"{REFERENCE_ROW}\" (the full method) "
-             f"included, {steps['ablations']}.", "",
+             f"Samples per setting: {results['samples']}; sampling seeds: {results['replications']['table1']} for VISTA's "
+             f"rows, {results['replications']['sweeps']} for the ablations and Table 2. VISTA trained {steps['VISTA']} Stage 2 "
+             f"steps, the first {steps['content_first']} of them pass 1 alone; every ablation row, \"{REFERENCE_ROW}\" (the full "
+             f"method) included, {steps['ablations_after_content_first']} full steps after those. VISTA-recommended: "
+             f"{results['recommended']['guidance']}, chosen on {results['recommended']['chosen_on']}. "
+             f"GT's FID floor (split-half FID of the real motions): " +
+             ", ".join(f"{name} {results['table1']['GT'].get(f'{name}_fid_floor', float('nan')):.2f}" for name in ("styled", "transfer", "base")) + ".", "",
              "## Table 1 analogue", "",
              "Each figure is the mean over the sampling seeds ± the half-width of its 95% Student's t interval (none from one seed).", "",
              "| row | " + " | ".join(header for _, header, _ in TABLE1_COLUMNS) + " |", "|---" * (len(TABLE1_COLUMNS) + 1) + "|"]
@@ -467,7 +575,8 @@ def markdown(results: dict) -> str:
     for row in results["table2"]:
         lines.append(f"| {row['s_style']:.0f} | {cell(row['styled_sra'], True)} | {cell(row['styled_rp3'], True)} | {cell(row['styled_fid'])} | "
                      f"{cell(row['transfer_sra'], True)} | {cell(row['transfer_rp3'], True)} | {cell(row['skating'])} |")
-    lines += ["", "## Targets", ""] + [f"- {name}: {cell(value)}" for name, value in results["targets"].items()]
+    lines += ["", "## Targets", ""] + [f"- {name}: {cell(t['value'])} (threshold {cell(t['threshold'])}): "
+                                        f"{'met' if t['met'] else 'MISSED'}" for name, t in results["targets"].items()]
     each = ", ".join(f"{name} {value / 60:.1f}" for name, value in results["seconds"]["each_run_when_trained"].items())
     processes = results["processes"]
     lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min (the last run trained by {results['seconds']['training'] / 60:.1f} "

@@ -41,7 +41,7 @@ from .motion import Normalizer
 from .stage1 import STAGE1_PRESETS, load_dualae, run_dir as stage1_run_dir, train_dualae
 from .style_classifier import (StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier)
 from .text import TextEncoder, make_text_encoder
-from .training import TrainConfig, Trainer, load_checkpoint
+from .training import TrainConfig, Trainer, kept_state_path, load_checkpoint
 from .video_features import backbone_key, feature_path, frozen_backbone, load_features
 from .vista import VISTA, VISTA_PRESETS, VISTAConfig
 
@@ -81,10 +81,16 @@ class Stage2Config:
             raise ValueError(f"style_reference must be 'own' or 'other', got {self.style_reference!r}")
 
 
+# The small and ci presets depart from the paper's pass 2 in two ways that docs/content_style.md
+# measured: a content-first phase (pass 1 alone; base R-P3 46 -> 77% text-only at the small scale)
+# and style tokens from other clips of the clip's style (the reference's action leaking into
+# transfer outputs 33 -> 20%). The paper preset keeps the paper's recipe.
 STAGE2_PRESETS = {
     "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
-                       content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16)),
-    "small": Stage2Config(vista=VISTA_PRESETS["small"]),
+                       content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16),
+                       content_first_steps=30, style_reference="other"),
+    "small": Stage2Config(vista=VISTA_PRESETS["small"], train=stage2_training(steps=2500, lr=5e-4, ema_decay=0.995),
+                          content_first_steps=1500, style_reference="other"),
     # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
     "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
                           train=stage2_training(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),
@@ -386,10 +392,13 @@ def style_classifier(scale: Scale, data: Stage2Data, config: StyleClassifierConf
 
 def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
                 progress: bool = False, stage1_checkpoint: Path | None = None, data: Stage2Data | None = None,
-                snapshot_every: int = 0):
+                snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None):
     """Train (or resume, or load a finished) VISTA. Returns (trainer, data, report).
 
-    snapshot_every > 0 keeps the state every so many steps (`training.snapshot_path`) for learning curves."""
+    snapshot_every > 0 keeps the weights every so many steps (`training.snapshot_path`) for learning
+    curves. The whole state at the end of the content-first steps is kept (`trunk_path`), and a run
+    given `trunk` (a run of the same model and tokens) starts from it instead of training those
+    steps again. `until` stops at that step, checkpointed; a later call resumes."""
     config = config or STAGE2_PRESETS[scale.name]
     config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
     stage1_checkpoint = Path(stage1_checkpoint or stage1_run_dir(scale) / "checkpoint.pt")
@@ -403,24 +412,35 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std)
     classifier, classifier_accuracy = style_classifier(scale, data, config.classifier, device)
     out = Path(out) if out else run_dir(scale, config=config, stage1=stage1_checkpoint)
-    trainer = Trainer(model, config.train, out / "checkpoint.pt",
-                      run_config={"stage2": json.loads(json.dumps(asdict(replace(config, train=None)))),
-                                  "vista": json.loads(json.dumps(asdict(vista_config))), "stage1_checkpoint": str(stage1_checkpoint),
-                                  "dualae": json.loads(json.dumps(asdict(dualae.config)))}, snapshot_every=snapshot_every)
-    rng = np.random.default_rng([scale.seed, trainer.step])
-    generator = torch.Generator(trainer.device).manual_seed(scale.seed * 1000 + trainer.step)
+    run_config = {"stage2": json.loads(json.dumps(asdict(replace(config, train=None)))),
+                  "vista": json.loads(json.dumps(asdict(vista_config))), "stage1_checkpoint": str(stage1_checkpoint),
+                  "dualae": json.loads(json.dumps(asdict(dualae.config)))}
+    if trunk is not None:
+        run_config["trunk"] = str(trunk)
+    trainer = Trainer(model, config.train, out / "checkpoint.pt", run_config=run_config, snapshot_every=snapshot_every,
+                      keep_states_at=(config.content_first_steps,) if config.content_first_steps else ())
+    if trunk is not None and trainer.step == 0:
+        state = load_checkpoint(trunk)
+        if state["step"] != config.content_first_steps:
+            raise ValueError(f"trunk {trunk} is at step {state['step']}, not at this run's content_first_steps "
+                             f"({config.content_first_steps}): train the trunk's run to that step first")
+        trainer.start_from(state)
     guard = TermGuard()
     content, style = data.content["train"], data.style["train"]
     by_style: dict[int, list[TokenClip]] = {}
     for clip in style:
         by_style.setdefault(clip.style, []).append(clip)
-
-    def pick(clips, size):
-        return [clips[int(i)] for i in rng.integers(len(clips), size=size)]
-
     content_only = replace(config, use_style_pass=False, use_cycle_pass=False)
+    generator = torch.Generator(trainer.device)
 
     def step(index: int, progress_fraction: float) -> dict:
+        # Every step draws from generators seeded by (seed, step): a run stopped and resumed, or
+        # continued from a trunk, draws what one uninterrupted run draws.
+        rng = np.random.default_rng([scale.seed, index])
+        generator.manual_seed(scale.seed * 1_000_003 + index)
+
+        def pick(clips, size):
+            return [clips[int(i)] for i in rng.integers(len(clips), size=size)]
         before = guard.skipped
         if index < config.content_first_steps:
             batch = {"content": collate(pick(content, config.content_batch), rng, trainer.device)}
@@ -436,9 +456,14 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
         losses["skipped_terms"] = torch.tensor(float(guard.skipped - before))
         return losses
 
-    trainer.fit(step, progress=progress, description="VISTA")
+    trainer.fit(step, progress=progress, description="VISTA", until=until)
     report = {"style_classifier_test_top1": classifier_accuracy, "skipped_terms": guard.skipped}
     return trainer, data, report
+
+
+def trunk_path(run: str | Path, config: Stage2Config) -> Path:
+    """The kept state of a run's folder at the end of its content-first steps: where other runs start."""
+    return kept_state_path(Path(run) / "checkpoint.pt", config.content_first_steps)
 
 
 def load_vista(path: str | Path, device: str = "cpu", state: dict | None = None) -> VISTA:

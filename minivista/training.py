@@ -89,9 +89,10 @@ class EMA:
 class Trainer:
     def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
                  run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
-                 parameters=None, snapshot_every: int = 0):
+                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = ()):
         self.config = config
         self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
+        self.keep_states_at = tuple(keep_states_at)  # steps whose whole state is kept (`kept_state_path`): runs start from it
         self.device = resolve_device(config.device)
         self.precision = resolve_precision(config.precision, self.device)
         torch.manual_seed(config.seed)
@@ -152,19 +153,36 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         self.step, self.history, self.skipped, self.seconds = state["step"], state["history"], state["skipped"], state["seconds"]
 
+    def start_from(self, state: dict) -> None:
+        """Continue another run's kept state (`keep_states_at`) under this run's own config: weights,
+        EMA, optimiser moments, step, history and seconds carry over; the learning rate follows this
+        run's schedule from that step on. The model must have the same parameters (names and shapes)."""
+        if self.step:
+            raise ValueError(f"{self.checkpoint} has already trained {self.step} steps: it cannot start from another run")
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.ema and state["ema"] is not None:
+            self.ema.model.load_state_dict(state["ema"])
+        self.step, self.history, self.skipped, self.seconds = state["step"], list(state["history"]), state["skipped"], state["seconds"]
+        self.schedule.last_epoch = self.step  # this run's schedule from here on, and its learning rate now:
+        for group, base_lr, rule in zip(self.optimizer.param_groups, self.schedule.base_lrs, self.schedule.lr_lambdas):
+            group["lr"] = base_lr * rule(self.step)
+
     # -----------------------------------------------------------------------------------------
 
     def fit(self, step_fn: Callable[[int, float], dict], progress: bool = False, description: str = "training",
-            after_step: Callable[[dict], None] | None = None) -> list[dict]:
-        """Run until config.steps; step_fn(step, fraction_done) returns a dict of losses with "total".
+            after_step: Callable[[dict], None] | None = None, until: int | None = None) -> list[dict]:
+        """Run until config.steps (or stop at step `until`, checkpointed, to resume later); step_fn(step,
+        fraction_done) returns a dict of losses with "total".
 
         after_step(losses), when given, runs after the optimiser step: the place to update a second
         network (a GAN's critic) whose weights the generator's graph still needed.
         """
-        iterator = range(self.step, self.config.steps)
+        last = self.config.steps if until is None else min(until, self.config.steps)
+        iterator = range(self.step, last)
         if progress:
             from tqdm.auto import tqdm
-            iterator = tqdm(iterator, desc=description, initial=self.step, total=self.config.steps)
+            iterator = tqdm(iterator, desc=description, initial=self.step, total=last)
         start = time.perf_counter()
         self.model.train()
         autocast = torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
@@ -192,10 +210,13 @@ class Trainer:
                 iterator.set_postfix(loss=f"{self.history[-1]['total']:.4f}")
             if self.checkpoint and self.snapshot_every and self.step % self.snapshot_every == 0:
                 atomic_torch_save(snapshot_path(self.checkpoint, self.step), self.weights_state())
-            if self.checkpoint and (self.step % self.config.checkpoint_every == 0 or self.step == self.config.steps):
+            kept = self.step in self.keep_states_at
+            if self.checkpoint and (self.step % self.config.checkpoint_every == 0 or self.step in (self.config.steps, last) or kept):
                 self.seconds += time.perf_counter() - start
                 start = time.perf_counter()
                 self.save()
+                if kept:
+                    atomic_torch_save(kept_state_path(self.checkpoint, self.step), self.state())
         self.seconds += time.perf_counter() - start
         self.model.eval()
         return self.history
@@ -209,6 +230,11 @@ class Trainer:
 def snapshot_path(checkpoint: str | Path, step: int) -> Path:
     """Where a run keeps its weights at `step` (Trainer's snapshot_every): beside its checkpoint."""
     return Path(checkpoint).parent / "snapshots" / f"step-{step:06d}.pt"
+
+
+def kept_state_path(checkpoint: str | Path, step: int) -> Path:
+    """Where a run keeps its whole state at `step` (Trainer's keep_states_at), for runs that continue from it."""
+    return Path(checkpoint).parent / f"state-{step:06d}.pt"
 
 
 def load_checkpoint(path: str | Path) -> dict:

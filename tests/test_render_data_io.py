@@ -81,6 +81,18 @@ def test_atomic_write_leaves_no_half_file(tmp_path, monkeypatch):
     assert target.read_bytes() == b"old" and list(tmp_path.iterdir()) == [target]
 
 
+def test_atomic_write_gives_the_file_the_umasks_permissions_not_a_private_temporary_files(tmp_path):
+    before = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "shared.json", b"{}")
+        os.umask(0o077)
+        atomic_write_bytes(tmp_path / "private.json", b"{}")
+    finally:
+        os.umask(before)
+    assert (tmp_path / "shared.json").stat().st_mode & 0o777 == 0o644  # readable by the group and others, as open() makes it
+    assert (tmp_path / "private.json").stat().st_mode & 0o777 == 0o600
+
+
 def test_loader_reads_synthetic_layout(ci_world):
     data = MotionDataset(ci_world / "style", "train")
     assert len(data) > 0 and data[0].features.shape[1] == 67 and len(data[0].captions) >= 3

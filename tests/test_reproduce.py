@@ -33,10 +33,11 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
                "transfer_fid", "transfer_mpjpe_cm", "transfer_skating", "base_fid", "base_rp3", "base_skating"}
     keys = metrics | {f"{key}_interval" for key in metrics}
     rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: none", "ablation: no cycle", "ablation: mean pooling",
-            "ablation: early fusion", "ablation: no schedule"}
+            "ablation: early fusion", "ablation: no schedule", "VISTA-recommended"}
     assert set(results["table1"]) == rows
+    extra = {"GT": {"styled_fid_floor", "transfer_fid_floor", "base_fid_floor"}, "VISTA-recommended": {"guidance"}}
     for name, row in results["table1"].items():
-        assert set(row) == keys
+        assert set(row) == keys | extra.get(name, set()), name
         for key in ("styled_sra", "transfer_sra"):
             assert 0 <= row[key] <= 1, (name, key)
         assert row["styled_fid"] >= 0 and (row["base_fid"] is None or row["base_fid"] >= 0)
@@ -46,8 +47,13 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert set(results["table2"][0]) == {"s_style", "styled_sra", "styled_rp3", "styled_fid", "transfer_sra", "transfer_rp3", "skating"}
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
     trained = results["seconds"]["each_run_when_trained"]  # every run, cached or not, with what it took
-    assert set(trained) == {"VISTA", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion", "no schedule"}
-    assert results["steps"] == {"VISTA": 60, "ablations": 30} and results["processes"]["workers"] == 2
+    assert set(trained) == {"VISTA", "content trunk", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion",
+                            "no schedule"}
+    assert results["steps"] == {"VISTA": 60, "content_first": 30, "ablations_after_content_first": 20}
+    assert results["processes"]["workers"] == 2
+    candidates = [candidate["guidance"] for candidate in results["recommended"]["candidates"]]
+    assert results["table1"]["VISTA-recommended"]["guidance"] == results["recommended"]["guidance"] in candidates
+    assert len(candidates) == 6 and all(set(t) == {"value", "threshold", "met"} for t in results["targets"].values())
     assert all(value > 0 for value in trained.values())
     assert (out / "results.md").read_text().startswith("# minivista reproduction")
     assert (out / "table2_sweep.png").stat().st_size > 1000
@@ -108,6 +114,43 @@ def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifac
     assert all("content/diffusion" in h for h in trainer.history) and report["skipped_terms"] == 0
 
 
+def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_run_does(artifacts, tmp_path):
+    """Every step draws from generators seeded by (seed, step), and the trunk is the whole state
+    at the end of the content-first steps, so sharing it between runs changes nothing they learn."""
+    from dataclasses import replace
+    from minivista.config import get_scale
+    from minivista.stage2 import STAGE2_PRESETS, train_vista, trunk_path
+    main(["features", "--scale", "ci"])
+    scale = get_scale("ci")
+    config = STAGE2_PRESETS["ci"]
+    config = replace(config, content_first_steps=2, cycle_probability=1.0, train=replace(config.train, steps=4))
+    straight = train_vista(scale, config, out=tmp_path / "straight")[0]
+    stopped = train_vista(scale, config, out=tmp_path / "stopped", until=2)[0]
+    assert stopped.step == 2 and trunk_path(tmp_path / "stopped", config).exists()
+    resumed = train_vista(scale, config, out=tmp_path / "stopped")[0]
+    continued = train_vista(scale, config, out=tmp_path / "continued", trunk=trunk_path(tmp_path / "stopped", config))[0]
+    for other in (resumed, continued):
+        assert other.step == 4 and len(other.history) == 4
+        weights = other.model.state_dict()
+        assert all(torch.allclose(tensor, weights[name], atol=1e-6) for name, tensor in straight.model.state_dict().items())
+    shorter = replace(config, train=replace(config.train, steps=3))  # another schedule: continues, on its own learning rate
+    assert train_vista(scale, shorter, out=tmp_path / "shorter", trunk=trunk_path(tmp_path / "stopped", config))[0].step == 3
+    with pytest.raises(ValueError, match="content_first_steps"):
+        train_vista(scale, replace(config, content_first_steps=1), out=tmp_path / "wrong", trunk=trunk_path(tmp_path / "stopped", config))
+
+
+def test_the_operating_point_is_chosen_on_transfer_sources_that_the_transfer_setting_never_reads(artifacts):
+    from minivista.config import get_scale
+    from minivista.evaluation import evaluation_config, settings_for
+    from minivista.reproduce import prepared_data, run_plan
+    main(["features", "--scale", "ci"])
+    scale = get_scale("ci")
+    settings = settings_for(scale, prepared_data(scale, run_plan(scale)["VISTA"].stage1, "cpu"), evaluation_config(scale))
+    test, val = ({motion.tobytes() for motion in settings[name].real_motions} for name in ("transfer", "transfer_val"))
+    assert test and val and not test & val
+    assert len(settings["transfer_val"].texts) == len(settings["transfer_val"].references) == len(settings["transfer_val"].frames)
+
+
 def test_evaluate_refuses_a_malformed_style_sweep(capsys):
     for text in ("1,two,3", "2", "1,-1"):
         with pytest.raises(SystemExit):
@@ -123,17 +166,21 @@ def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
 def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     from dataclasses import replace
     from minivista.config import get_scale
-    from minivista.reproduce import ABLATION_STEPS, run_plan
+    from minivista.reproduce import ABLATION_STEPS, FROM_TRUNK, run_plan
+    from minivista.stage2 import trunk_path
     scale = get_scale("ci")
     plan = run_plan(scale)
-    vista, reference = plan["VISTA"][0], plan["none"][0]
-    assert reference.train.steps == ABLATION_STEPS["ci"] != vista.train.steps
-    assert reference == replace(vista, train=replace(vista.train, steps=ABLATION_STEPS["ci"]))
-    assert plan["no cycle"][0] == replace(reference, use_cycle_pass=False)
-    assert plan["early fusion"][0].vista == replace(reference.vista, style_routing="early")
-    assert plan["no schedule"][0].vista == replace(reference.vista, weight_schedule=False)
-    assert plan["mean pooling"][0] == reference and "mean-pooling" in str(plan["mean pooling"][2])
-    assert len({folder for _, folder, _ in plan.values()}) == len(plan)  # no two runs share a folder
+    vista, reference = plan["VISTA"].config, plan["none"].config
+    assert reference.train.steps == vista.content_first_steps + ABLATION_STEPS["ci"] != vista.train.steps
+    assert reference == replace(vista, train=replace(vista.train, steps=reference.train.steps))
+    assert plan["no cycle"].config == replace(reference, use_cycle_pass=False)
+    assert plan["early fusion"].config.vista == replace(reference.vista, style_routing="early")
+    assert plan["no schedule"].config.vista == replace(reference.vista, weight_schedule=False)
+    assert plan["mean pooling"].config == reference and "mean-pooling" in str(plan["mean pooling"].stage1)
+    assert len({run.folder for run in plan.values()}) == len(plan)  # no two runs share a folder
+    # the runs of VISTA's model and tokens continue its content trunk; the others train their own
+    assert {name for name, run in plan.items() if run.trunk} == set(FROM_TRUNK)
+    assert all(run.trunk == trunk_path(plan["VISTA"].folder, vista) for run in plan.values() if run.trunk)
 
 
 def _log_job(log, name, seconds):
@@ -184,12 +231,15 @@ def test_schedule_refuses_needs_it_cannot_meet():
 
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
-    from minivista.reproduce import (MEAN_POOLING_DUALAE, critical_paths, evaluation_tasks, reproduction_jobs, row_units, run_plan,
-                                     unit_name)
+    from minivista.evaluation import evaluation_config
+    from minivista.reproduce import (MEAN_POOLING_DUALAE, RECOMMENDED_ROW, TRUNK, candidate_units, critical_paths, evaluation_tasks,
+                                     reproduction_jobs, row_units, run_plan, unit_name)
     scale = get_scale("small")  # the costs are the small scale's
-    jobs = reproduction_jobs(scale, "cpu", progress=False, replications=2)
-    rows = {task[0]: row_units(task, 2) for task in evaluation_tasks()}
+    config = evaluation_config(scale)
+    jobs = reproduction_jobs(scale, "cpu", progress=False)
+    rows = {task[0]: row_units(task) for task in evaluation_tasks(config)}
     units = {unit_name(unit): unit for row in rows.values() for setting in row.values() for unit in setting}
+    units.update({unit_name(unit): unit for unit in candidate_units(config)})
     samples = {name: job for name, job in jobs.items() if name.startswith("sample ")}
     assert set(samples) == set(units)
     for name, unit in units.items():
@@ -197,13 +247,36 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
         assert samples[name].args[1] == unit
     # rows that sample the same thing share it, and it is sampled once
     assert rows["VISTA-3way"]["base"] == rows["VISTA-2way"]["base"]
-    assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:1] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:1]
-    assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) - 2 - 2  # 3-way's 2 bases, s_style=2's 2 settings
-    assert [len(setting) for setting in rows["VISTA-2way"].values()] == [2, 2, 2] and len(rows["ablation: none"]["styled"]) == 1
-    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT"}
-    assert all("classifier" in jobs[run].needs for run in run_plan(scale)) and MEAN_POOLING_DUALAE in jobs["mean pooling"].needs
+    assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:2] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:2]
+    shared = 3 + 2 * 2  # 3-way's 3 bases, s_style=2's 2 settings of 2 seeds
+    assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) + len(candidate_units(config)) - shared
+    assert [len(setting) for setting in rows["VISTA-2way"].values()] == [3, 3, 3] and len(rows["ablation: none"]["styled"]) == 2
+    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT", TRUNK, RECOMMENDED_ROW}
+    assert MEAN_POOLING_DUALAE in jobs["mean pooling"].needs and "classifier" in jobs["early fusion"].needs
+    assert all(jobs[name].needs == (TRUNK,) for name, run in run_plan(scale).items() if run.trunk or name == "VISTA")
+    assert jobs[TRUNK].needs == ("classifier",)
+    assert set(jobs[RECOMMENDED_ROW].needs) == {unit_name(unit) for unit in candidate_units(config)} and jobs[RECOMMENDED_ROW].given_needs
     paths = critical_paths(jobs)  # every run waits on the classifier, so it goes first though it is cheap
     assert paths["classifier"] == max(paths.values()) and jobs["classifier"].cost < jobs["evaluators"].cost
+
+
+def test_a_job_given_its_needs_receives_their_results():
+    from minivista.reproduce import Job, run_schedule
+    jobs = {"a": Job(str.upper, ("a",), 1), "b": Job(str.upper, ("b",), 1),
+            "both": Job(lambda prefix, needed: prefix + needed["a"] + needed["b"], ("+",), 1, needs=("a", "b"), given_needs=True)}
+    results, _ = run_schedule(jobs)
+    assert results["both"] == "+AB"
+
+
+def test_the_recommended_point_has_the_highest_joint_then_the_highest_rp3():
+    from minivista.guidance import Guidance
+    from minivista.reproduce import recommended_operating_point
+
+    def run(joint, rp3):
+        return {"joint": joint, "r_precision": [0.0, 0.0, rp3]}
+    low, high, tie = Guidance("2way", 4.5), Guidance("3way", 2.0, 3.0), Guidance("3way", 3.0, 4.0)
+    assert recommended_operating_point({low: [run(0.2, 0.9), run(0.3, 0.9)], high: [run(0.3, 0.4), run(0.3, 0.4)]}) == high
+    assert recommended_operating_point({high: [run(0.3, 0.4)], tie: [run(0.3, 0.5)]}) == tie
 
 
 def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_on_the_asked_ones(monkeypatch):
