@@ -57,7 +57,7 @@ from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder
 ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
 FROM_TRUNK = ("none", "no cycle", "no schedule")  # VISTA's model and tokens: they continue its content trunk
 TRUNK = "content trunk"
-REFERENCE_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
+FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
 RECOMMENDED_ROW = "VISTA-recommended"
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
@@ -131,14 +131,14 @@ def cached(key: tuple, make: Callable):
     return _CACHE[key]
 
 
-def shared_text_encoder(scale: Scale):
+def process_text_encoder(scale: Scale):
     return cached(("text encoder", scale.name), lambda: make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder))
 
 
 def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
     def make():
         dualae, features = stage1_model(scale, device, checkpoint=stage1_checkpoint)
-        return prepare_data(scale, dualae, shared_text_encoder(scale), features)
+        return prepare_data(scale, dualae, process_text_encoder(scale), features)
     return cached(("data", scale, str(stage1_checkpoint)), make)
 
 
@@ -184,7 +184,7 @@ def data_and_settings(scale: Scale, run: str, device: str):
     return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, evaluation_config(scale)))
 
 
-def shared_evaluators(scale: Scale, device: str):
+def process_evaluators(scale: Scale, device: str):
     """Trained (or loaded from their cache) on the default DualAE's ground truth."""
     data = prepared_data(scale, run_plan(scale)["VISTA"].stage1, device)
     return cached(("evaluators", scale), lambda: evaluators_for(scale, data, evaluation_config(scale).evaluator, device))
@@ -193,14 +193,14 @@ def shared_evaluators(scale: Scale, device: str):
 def evaluators_job(scale: Scale, device: str) -> dict:
     """Train the evaluators beside the runs: the seconds it took and their own held-out accuracy."""
     start = time.perf_counter()
-    evaluators = shared_evaluators(scale, device)
+    evaluators = process_evaluators(scale, device)
     return {"seconds": round(time.perf_counter() - start, 1), "report": evaluators.report}
 
 
 def ground_truth_job(scale: Scale, device: str) -> dict:
     """The GT row: every setting's metrics on its prompts' own held-out motions, and the sample counts."""
     data, settings = data_and_settings(scale, "VISTA", device)
-    scores = ground_truth_scores(settings, shared_evaluators(scale, device), shared_text_encoder(scale), data,
+    scores = ground_truth_scores(settings, process_evaluators(scale, device), process_text_encoder(scale), data,
                                  evaluation_config(scale).group)
     return {"scores": scores, "samples": {name: len(setting.texts) for name, setting in settings.items()}}
 
@@ -211,7 +211,7 @@ def sample_job(scale: Scale, unit: tuple, device: str) -> dict:
     folder = run_plan(scale)[run].folder
     data, settings = data_and_settings(scale, run, device)
     model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
-    return sample_setting(model, settings[setting], guidance, shared_evaluators(scale, device), shared_text_encoder(scale), data,
+    return sample_setting(model, settings[setting], guidance, process_evaluators(scale, device), process_text_encoder(scale), data,
                           evaluation_config(scale), scale.seed, replication)
 
 
@@ -559,7 +559,7 @@ def markdown(results: dict) -> str:
     lines = [f"# minivista reproduction ({results['scale']} scale, seed {results['seed']}, {results['date']})", "",
              f"Samples per setting: {results['samples']}; sampling seeds: {results['replications']['table1']} for VISTA's "
              f"rows, {results['replications']['sweeps']} for the ablations and Table 2. VISTA trained {steps['VISTA']} Stage 2 "
-             f"steps, the first {steps['content_first']} of them pass 1 alone; every ablation row, \"{REFERENCE_ROW}\" (the full "
+             f"steps, the first {steps['content_first']} of them pass 1 alone; every ablation row, \"{FULL_METHOD_ROW}\" (the full "
              f"method) included, {steps['ablations_after_content_first']} full steps after those. VISTA-recommended: "
              f"{results['recommended']['guidance']}, chosen on {results['recommended']['chosen_on']}. "
              f"GT's FID floor (split-half FID of the real motions): " +

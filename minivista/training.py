@@ -141,17 +141,21 @@ class Trainer:
         if stored != asked:
             raise ValueError(f"{self.checkpoint} was made by another run (its config differs: {stored} vs {asked}); "
                              "use another --out folder or delete the checkpoint")
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        self._load_training(state)
         self.schedule.load_state_dict(state["schedule"])
-        if self.ema and state["ema"] is not None:
-            self.ema.model.load_state_dict(state["ema"])
         for name, module in self.extra_modules.items():
             module.load_state_dict(state["extra_modules"][name])
         for name, optimizer in self.extra_optimizers.items():
             optimizer.load_state_dict(state["extra_optimizers"][name])
         torch.set_rng_state(state["torch_rng"])
-        self.step, self.history, self.skipped, self.seconds = state["step"], state["history"], state["skipped"], state["seconds"]
+
+    def _load_training(self, state: dict) -> None:
+        """What resuming and starting from another run's state share: weights, EMA, optimiser moments, counters."""
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.ema and state["ema"] is not None:
+            self.ema.model.load_state_dict(state["ema"])
+        self.step, self.history, self.skipped, self.seconds = state["step"], list(state["history"]), state["skipped"], state["seconds"]
 
     def start_from(self, state: dict) -> None:
         """Continue another run's kept state (`keep_states_at`) under this run's own config: weights,
@@ -159,11 +163,7 @@ class Trainer:
         run's schedule from that step on. The model must have the same parameters (names and shapes)."""
         if self.step:
             raise ValueError(f"{self.checkpoint} has already trained {self.step} steps: it cannot start from another run")
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        if self.ema and state["ema"] is not None:
-            self.ema.model.load_state_dict(state["ema"])
-        self.step, self.history, self.skipped, self.seconds = state["step"], list(state["history"]), state["skipped"], state["seconds"]
+        self._load_training(state)
         self.schedule.last_epoch = self.step  # this run's schedule from here on, and its learning rate now:
         for group, base_lr, rule in zip(self.optimizer.param_groups, self.schedule.base_lrs, self.schedule.lr_lambdas):
             group["lr"] = base_lr * rule(self.step)

@@ -21,7 +21,7 @@ from minivista.content_style import ground_truth_point, learning_curve, operatin
 from minivista.evaluation import evaluation_config
 from minivista.guidance import Guidance
 from minivista.io import atomic_write_json
-from minivista.reproduce import data_and_settings, shared_evaluators, shared_text_encoder
+from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
 from minivista.stage2 import load_vista
 
 GUIDANCES = ([Guidance("2way", s) for s in (1.5, 2.5, 3.5, 4.5, 6.0)]
@@ -42,7 +42,7 @@ def main() -> None:
     start = time.perf_counter()
     print(f"scale={scale.name} seed={scale.seed} run={args.run} threads={torch.get_num_threads()}", flush=True)
     data, settings = data_and_settings(scale, "VISTA", "cpu")
-    evaluators, text_encoder, config = shared_evaluators(scale, "cpu"), shared_text_encoder(scale), evaluation_config(scale)
+    evaluators, text_encoder, config = process_evaluators(scale, "cpu"), process_text_encoder(scale), evaluation_config(scale)
     model = load_vista(args.run / "checkpoint.pt")
     results = {"run": str(args.run), "seed": scale.seed, "evaluators": evaluators.report}
     results["token_probes"] = token_probes(model, data)

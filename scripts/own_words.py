@@ -21,7 +21,7 @@ from minivista.evaluation import evaluation_config
 from minivista.guidance import Guidance
 from minivista.io import atomic_write_json
 from minivista.own_words import OWN_WORDS, action_classifier, check, nearest_caption_actions, ratio_of_means
-from minivista.reproduce import _plain, prepared_data, run_plan, shared_text_encoder
+from minivista.reproduce import _plain, prepared_data, run_plan, process_text_encoder
 from minivista.stage2 import load_vista
 
 
@@ -45,7 +45,7 @@ def main(argv=None) -> dict:
     guidances = {"2-way s=4.5": Guidance("2way", 4.5)}
     if args.results.exists():
         guidances["recommended"] = Guidance(**json.loads(args.results.read_text())["recommended"]["guidance"])
-    text_encoder, seeds = shared_text_encoder(scale), tuple(range(args.seeds))
+    text_encoder, seeds = process_text_encoder(scale), tuple(range(args.seeds))
     nearest = nearest_caption_actions(data, text_encoder)
     print(f"nearest training caption names the prompt's action: {nearest}", flush=True)
     checks = {}

@@ -84,12 +84,12 @@ def test_atomic_write_leaves_no_half_file(tmp_path, monkeypatch):
 def test_atomic_write_gives_the_file_the_umasks_permissions_not_a_private_temporary_files(tmp_path):
     before = os.umask(0o022)
     try:
-        atomic_write_bytes(tmp_path / "shared.json", b"{}")
+        atomic_write_bytes(tmp_path / "readable.json", b"{}")
         os.umask(0o077)
         atomic_write_bytes(tmp_path / "private.json", b"{}")
     finally:
         os.umask(before)
-    assert (tmp_path / "shared.json").stat().st_mode & 0o777 == 0o644  # readable by the group and others, as open() makes it
+    assert (tmp_path / "readable.json").stat().st_mode & 0o777 == 0o644  # readable by the group and others, as open() makes it
     assert (tmp_path / "private.json").stat().st_mode & 0o777 == 0o600
 
 

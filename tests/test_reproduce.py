@@ -248,8 +248,8 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
     # rows that sample the same thing share it, and it is sampled once
     assert rows["VISTA-3way"]["base"] == rows["VISTA-2way"]["base"]
     assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:2] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:2]
-    shared = 3 + 2 * 2  # 3-way's 3 bases, s_style=2's 2 settings of 2 seeds
-    assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) + len(candidate_units(config)) - shared
+    sampled_once_for_two_rows = 3 + 2 * 2  # 3-way's 3 bases, s_style=2's 2 settings of 2 seeds
+    assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) + len(candidate_units(config)) - sampled_once_for_two_rows
     assert [len(setting) for setting in rows["VISTA-2way"].values()] == [3, 3, 3] and len(rows["ablation: none"]["styled"]) == 2
     assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT", TRUNK, RECOMMENDED_ROW}
     assert MEAN_POOLING_DUALAE in jobs["mean pooling"].needs and "classifier" in jobs["early fusion"].needs
