@@ -42,7 +42,7 @@ class EvaluationConfig:
     transfer_count: int = 96           # transfer pairs per replication
     base_count: int = 96               # content prompts per replication
     replications: int = 3              # sampling seeds per Table 1 figure of VISTA
-    sweep_replications: int = 2        # sampling seeds per ablation row, Table 2 point and operating-point candidate
+    sweep_replications: int = 3        # sampling seeds per ablation row, Table 2 point and operating-point candidate
     group: int = 32                    # R-Precision group size
     precision: str = "auto"            # of sampling (training.py): bf16 where the chip has bf16 units; scoring is fp32
     evaluator: EvaluatorConfig = EvaluatorConfig()

@@ -6,6 +6,7 @@ Runs (each cached in its own run folder, so a second call only evaluates):
     ablation: none   the full method for the ablations' budget (ABLATION_STEPS after the trunk)
     no cycle         pass 3 off                                } each continues the trunk
     no schedule      every style block at weight 1             } for ABLATION_STEPS
+    other reference  pass 2's token from another clip of the style }
     mean pooling     a DualAE with mean-only pooling, and Stage 2 on it   } other tokens or another
     early fusion     style through the transformer's adaLN                } model: each trains its
                                                                           } own content-first steps
@@ -54,8 +55,8 @@ from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, tra
 from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder, prepare_data, run_dir, stage1_model, trunk_path,
                      style_classifier, train_vista)
 
-ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule")
-FROM_TRUNK = ("none", "no cycle", "no schedule")  # VISTA's model and tokens: they continue its content trunk
+ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule", "other reference")
+FROM_TRUNK = ("none", "no cycle", "no schedule", "other reference")  # VISTA's model and tokens: they continue its content trunk
 TRUNK = "content trunk"
 FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
@@ -77,6 +78,8 @@ def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
         return replace(config, vista=replace(config.vista, style_routing="early"))
     if name == "no schedule":
         return replace(config, vista=replace(config.vista, weight_schedule=False))
+    if name == "other reference":
+        return replace(config, style_reference="other")
     return config  # mean pooling changes Stage 1, not Stage 2; "none" changes nothing
 
 

@@ -81,16 +81,17 @@ class Stage2Config:
             raise ValueError(f"style_reference must be 'own' or 'other', got {self.style_reference!r}")
 
 
-# The small and ci presets depart from the paper's pass 2 in two ways that docs/content_style.md
-# measured: a content-first phase (pass 1 alone; base R-P3 46 -> 77% text-only at the small scale)
-# and style tokens from other clips of the clip's style (the reference's action leaking into
-# transfer outputs 33 -> 20%). The paper preset keeps the paper's recipe.
+# The small and ci presets add one thing to the paper's recipe, which docs/content_style.md
+# measured: a content-first phase (pass 1 alone; text-only transfer R-P3 56 -> 77% at the small
+# scale). Pass 2 reads the clip's own video, as in the paper: after the content-first steps, style
+# tokens from other clips of the style cost more style than the leak they stop (§8; the
+# "other reference" ablation of reproduce.py measures it again). The paper preset keeps the paper's recipe.
 STAGE2_PRESETS = {
     "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16),
-                       content_first_steps=30, style_reference="other"),
+                       content_first_steps=30),
     "small": Stage2Config(vista=VISTA_PRESETS["small"], train=stage2_training(steps=2500, lr=5e-4, ema_decay=0.995),
-                          content_first_steps=1500, style_reference="other"),
+                          content_first_steps=1500),
     # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
     "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
                           train=stage2_training(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),

@@ -33,7 +33,7 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
                "transfer_fid", "transfer_mpjpe_cm", "transfer_skating", "base_fid", "base_rp3", "base_skating"}
     keys = metrics | {f"{key}_interval" for key in metrics}
     rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: none", "ablation: no cycle", "ablation: mean pooling",
-            "ablation: early fusion", "ablation: no schedule", "VISTA-recommended"}
+            "ablation: early fusion", "ablation: no schedule", "ablation: other reference", "VISTA-recommended"}
     assert set(results["table1"]) == rows
     extra = {"GT": {"styled_fid_floor", "transfer_fid_floor", "base_fid_floor"}, "VISTA-recommended": {"guidance"}}
     for name, row in results["table1"].items():
@@ -48,7 +48,7 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
     trained = results["seconds"]["each_run_when_trained"]  # every run, cached or not, with what it took
     assert set(trained) == {"VISTA", "content trunk", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion",
-                            "no schedule"}
+                            "no schedule", "other reference"}
     assert results["steps"] == {"VISTA": 60, "content_first": 30, "ablations_after_content_first": 20}
     assert results["processes"]["workers"] == 2
     candidates = [candidate["guidance"] for candidate in results["recommended"]["candidates"]]
@@ -176,6 +176,7 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     assert plan["no cycle"].config == replace(reference, use_cycle_pass=False)
     assert plan["early fusion"].config.vista == replace(reference.vista, style_routing="early")
     assert plan["no schedule"].config.vista == replace(reference.vista, weight_schedule=False)
+    assert reference.style_reference == "own" and plan["other reference"].config == replace(reference, style_reference="other")
     assert plan["mean pooling"].config == reference and "mean-pooling" in str(plan["mean pooling"].stage1)
     assert len({run.folder for run in plan.values()}) == len(plan)  # no two runs share a folder
     # the runs of VISTA's model and tokens continue its content trunk; the others train their own
@@ -246,11 +247,12 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
         assert set(samples[name].needs) == {unit[0], "evaluators"}
         assert samples[name].args[1] == unit
     # rows that sample the same thing share it, and it is sampled once
+    sweep = config.sweep_replications
     assert rows["VISTA-3way"]["base"] == rows["VISTA-2way"]["base"]
-    assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:2] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:2]
-    sampled_once_for_two_rows = 3 + 2 * 2  # 3-way's 3 bases, s_style=2's 2 settings of 2 seeds
+    assert rows["s_style=2"]["styled"] == rows["VISTA-3way"]["styled"][:sweep] and rows["s_style=2"]["transfer"] == rows["VISTA-3way"]["transfer"][:sweep]
+    sampled_once_for_two_rows = 3 + 2 * sweep  # 3-way's 3 bases, s_style=2's 2 settings of the sweep's seeds
     assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) + len(candidate_units(config)) - sampled_once_for_two_rows
-    assert [len(setting) for setting in rows["VISTA-2way"].values()] == [3, 3, 3] and len(rows["ablation: none"]["styled"]) == 2
+    assert [len(setting) for setting in rows["VISTA-2way"].values()] == [3, 3, 3] and len(rows["ablation: none"]["styled"]) == sweep
     assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT", TRUNK, RECOMMENDED_ROW}
     assert MEAN_POOLING_DUALAE in jobs["mean pooling"].needs and "classifier" in jobs["early fusion"].needs
     assert all(jobs[name].needs == (TRUNK,) for name, run in run_plan(scale).items() if run.trunk or name == "VISTA")
