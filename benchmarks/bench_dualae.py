@@ -12,10 +12,11 @@ import time
 import numpy as np
 import torch
 
+from minivista import pipeline
 from minivista.config import get_scale, video_dir
 from minivista.render import load_video
 from minivista.stage1 import evaluate, run_dir, summary_line, train_dualae
-from minivista.video_features import clip_features, frozen_backbone
+from minivista.video_features import clip_features
 
 
 def main():
@@ -26,7 +27,7 @@ def main():
     args = parser.parse_args()
     scale = get_scale(args.scale, args.seed)
     print(scale.describe())
-    backbone, report = frozen_backbone(scale, args.device, progress=True)
+    backbone, report = pipeline.backbone(scale, args.device, progress=True)  # the world and its renders first, if missing
     print(f"backbone: {report['choice']} (probes {report['probes']})")
 
     clips = sorted(video_dir(scale).glob("*.npz"))[:40]

@@ -16,16 +16,19 @@ Last line: train_samples_per_s=<x> flops_fraction=<x>
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from minivista import pipeline
 from minivista.config import get_scale
-from minivista.stage2 import (STAGE2_PRESETS, TermGuard, collate, make_text_encoder, prepare_data, stage1_model,
-                              stage2_step, style_classifier)
+from minivista.cross_batch import TermGuard, cross_batch_step
+from minivista.stage2 import STAGE2_PRESETS, style_classifier
+from minivista.text import make_text_encoder
+from minivista.tokens import collate, prepare_data
 from minivista.vista import VISTA
-from dataclasses import replace
 
 
 def matmul_rate(device: str, size: int = 2048, repeats: int = 10) -> float:
@@ -55,7 +58,7 @@ def main():
     scale = get_scale(args.scale, 0)
     config = STAGE2_PRESETS[scale.name]
     print(scale.describe())
-    dualae, features = stage1_model(scale, args.device)
+    dualae, features = pipeline.dualae(scale, args.device, progress=True)  # the world, renders and features first, if missing
     data = prepare_data(scale, dualae, make_text_encoder(config.text_encoder), features)
     vista_config = replace(config.vista, text_dim=data.content["train"][0].text.shape[1])
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std).to(args.device).train()
@@ -71,7 +74,7 @@ def main():
 
     def step(batch, run_cycle, variant=config):
         with torch.autocast(torch.device(args.device).type, dtype=torch.bfloat16, enabled=args.precision == "bf16"):
-            losses = stage2_step(model, variant, batch, classifier, TermGuard(), run_cycle)
+            losses = cross_batch_step(model, variant, batch, classifier, TermGuard(), run_cycle)
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizer.step()

@@ -16,14 +16,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from .config import SCALES, get_scale, video_dir, world_dir
+from .config import SCALES, get_scale, world_dir
 
 
-def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
+def main_command(scale_name: str | None, seed: int, out: Path) -> dict:
     from data_synth import PAPER_STYLES, build_datasets
 
     from .io import atomic_write_json
@@ -49,7 +50,7 @@ def main_job(scale_name: str | None, seed: int, out: Path) -> dict:
     Image.fromarray(strip).save(out / "styles_front_left.png")
     gif = save_gif(animate_skeletons(motions, titles=walks, stride=2), out / "styles_walk.gif", fps=10)
     print(f"world animation: {gif}\nrenders: {out / 'styles_front_left.png'}")
-    training = train_job(scale.name, seed, "cpu", None)
+    training = train_command(scale.name, seed, "cpu", None)
     samples = sample_grid(scale, out / "samples", seed)
     result = {"scale": scale.name, "seed": seed, "world": str(world), "counts": summary["counts"],
               "rendered_clips": list(videos), "animation": str(gif), "frames_png": str(out / "styles_front_left.png"),
@@ -67,7 +68,7 @@ MAIN_STYLES = ("Aeroplane", "Robot", "Chicken")
 def sample_grid(scale, out: Path, seed: int) -> list[dict]:
     """Each of MAIN_PROMPTS in each of MAIN_STYLES with 3-way guidance at the paper's scales."""
     from .guidance import Guidance
-    from .sampling import generate_joints, style_by_name
+    from .sampling import generate_joints, load_trained, style_by_name
     from .viewing import animate_skeletons, save_gif
 
     model, text_encoder, normalizer, _ = load_trained(scale, None, "cpu")
@@ -84,38 +85,35 @@ def sample_grid(scale, out: Path, seed: int) -> list[dict]:
     return results
 
 
-def render_job(scale_name: str | None, seed: int) -> dict:
-    from .real_world import prepare_world
-    from .render import render_dataset
+def render_command(scale_name: str | None, seed: int) -> dict:
+    from . import pipeline
 
     scale = get_scale(scale_name, seed)
     print(scale.describe())
-    world = prepare_world(scale)
-    result = render_dataset(world / "style", video_dir(scale), scale.render, progress=True)
+    result = pipeline.renders(scale, progress=True)
     print(json.dumps(result))
     return result
 
 
-def features_job(scale_name: str | None, seed: int, device: str) -> dict:
-    from .video_features import backbone_key, compute_features, feature_path, frozen_backbone
+def features_command(scale_name: str | None, seed: int, device: str) -> dict:
+    from . import pipeline
 
-    render_job(scale_name, seed)
     scale = get_scale(scale_name, seed)
-    backbone, report = frozen_backbone(scale, device, progress=True)
-    key = backbone_key(backbone, scale)
-    if not feature_path(scale, key).exists():
-        compute_features(backbone, scale, key, "style", device, progress=True)
+    print(scale.describe())
+    path = pipeline.features(scale, device, progress=True)
+    _, report = pipeline.backbone(scale, device)
     summary = {k: report[k] for k in ("choice", "source", "margin", "probes", "keys", "ssl_seconds") if k in report}
     print(json.dumps(summary, indent=2))
-    print(f"features: {feature_path(scale, key)}")
+    print(f"features: {path}")
     return summary
 
 
-def train_dualae_job(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+    from . import pipeline
     from .stage1 import evaluate, summary_line, train_dualae
 
-    features_job(scale_name, seed, device)
     scale = get_scale(scale_name, seed)
+    pipeline.features(scale, device, progress=True)
     trainer, data = train_dualae(scale, out=out, device=device, progress=True)
     metrics = evaluate(trainer.inference_model, data, "test", device)
     print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
@@ -124,12 +122,11 @@ def train_dualae_job(scale_name: str | None, seed: int, device: str, out: Path |
     return metrics
 
 
-def train_job(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
-    from .stage2 import train_vista
+def train_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+    from . import pipeline
 
-    features_job(scale_name, seed, device)
     scale = get_scale(scale_name, seed)
-    trainer, data, report = train_vista(scale, out=out, device=device, progress=True)
+    trainer, data, report = pipeline.vista(scale, device, progress=True, out=out)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
               "skipped_steps": trainer.skipped, **report, "last_losses": last}
@@ -140,36 +137,20 @@ def train_job(scale_name: str | None, seed: int, device: str, out: Path | None) 
 SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
 
 
-def load_trained(scale, checkpoint: Path | None, device: str):
-    """(model, text encoder, normaliser, run config) of a trained Stage 2 run (default: the scale's run)."""
-    from .motion import Normalizer
-    from .stage2 import load_vista, run_dir
-    from .text import make_text_encoder
-    from .training import load_checkpoint
-
-    checkpoint = Path(checkpoint or run_dir(scale) / "checkpoint.pt")
-    if not checkpoint.exists():
-        raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
-                                f"--scale {scale.name} (or pass --checkpoint)")
-    state = load_checkpoint(checkpoint)
-    model = load_vista(checkpoint, device, state)
-    text_encoder = make_text_encoder(state["run_config"]["stage2"]["text_encoder"], device=device)
-    return model, text_encoder, Normalizer.load(world_dir(scale) / "content"), state["run_config"]
-
-
-def sample_job(args) -> dict:
+def sample_command(args) -> dict:
     from .guidance import Guidance
     from .io import atomic_save_npy
-    from .sampling import generate_joints, style_by_name, style_from_video
+    from .sampling import check_request, generate_joints, load_trained, style_by_name, style_from_video
     from .viewing import animate_skeletons, save_gif
 
     scale = get_scale(args.scale, 0)
-    model, text_encoder, normalizer, _ = load_trained(scale, args.checkpoint, args.device)
+    check_request([args.text], [args.length])  # the request first: a bad one fails before any model loads
+    guidance = Guidance(args.cfg, args.s_text, args.s_style)
     if args.style_video:
         reference = style_from_video(args.style_video, scale, args.device)
     else:
         reference = style_by_name(args.style, scale)
-    guidance = Guidance(args.cfg, args.s_text, args.s_style)
+    model, text_encoder, normalizer, _ = load_trained(scale, args.checkpoint, args.device)
     joints = generate_joints(model, text_encoder, [args.text], [reference], [args.length], guidance, args.seed, normalizer,
                              args.temperature, args.device)[0]
     title = f"{args.text} | {reference.name} | {args.cfg} seed {args.seed}"
@@ -183,14 +164,15 @@ def sample_job(args) -> dict:
     return result
 
 
-def evaluate_job(args) -> dict:
+def evaluate_command(args) -> dict:
     from .evaluation import evaluate_model, evaluation_config, evaluators_for, settings_for
     from .guidance import Guidance
-    from .io import atomic_write_json
-    from .reproduce import _plain, table2_row, table2_spearman, table2_task
-    from dataclasses import asdict
-
-    from .stage2 import prepare_data, run_dir, stage1_model
+    from .io import atomic_write_json, json_ready
+    from .report import table2_row, table2_spearman
+    from .reproduce import table2_task
+    from .sampling import load_trained
+    from .stage2 import run_dir, stage1_model
+    from .tokens import prepare_data
 
     scale = get_scale(args.scale, args.seed)
     config = evaluation_config(scale)
@@ -220,26 +202,27 @@ def evaluate_job(args) -> dict:
         output.update({"guidance": asdict(guidance), "replications": config.replications,
                        **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}})
     output["seconds"] = round(time.perf_counter() - start, 1)
-    atomic_write_json(args.out, _plain(output))
-    print(json.dumps(_plain({k: v for k, v in output.items() if "per_style" not in k}), indent=1))
+    atomic_write_json(args.out, json_ready(output))
+    print(json.dumps(json_ready({k: v for k, v in output.items() if "per_style" not in k}), indent=1))
     print(f"results: {args.out}")
     return output
 
 
-def reproduce_job(args) -> dict:
+def reproduce_command(args) -> dict:
+    from . import pipeline
     from .evaluation import evaluation_config
     from .reproduce import reproduce
 
     scale = get_scale(args.scale, args.seed)
     evaluation_config(scale)  # fails early on a scale without an evaluation preset
-    features_job(args.scale, args.seed, args.device)
+    pipeline.features(scale, args.device, progress=True)
     results = reproduce(scale, args.out, args.device, progress=True, workers=args.workers)
     print((args.out / "results.md").read_text())
     print(f"results: {args.out / 'results.json'}, {args.out / 'results.md'}, plots in {args.out}")
     return results
 
 
-def link_world_job(args) -> dict:
+def link_world_command(args) -> dict:
     from .real_world import link_world
 
     scale = get_scale(args.scale, args.seed)
@@ -250,6 +233,37 @@ def link_world_job(args) -> dict:
     summary = link_world(args.humanml3d, args.style100, world_dir(scale), styles)
     print(f"world: {world_dir(scale)} ({len(summary['styles'])} styles, {summary['counts']['style']} style clips)")
     return summary
+
+
+def guidance_scale(text: str) -> float:
+    """A guidance scale: a finite number >= 0 (checked here, before any model is loaded)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number; give a guidance scale such as 4.5") from None
+    if not np.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a guidance scale must be a finite number >= 0, such as 4.5")
+    return value
+
+
+def positive_number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number > 0, such as 1.0")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number >= 1")
+    return value
 
 
 def style_scales(text: str) -> list[float]:
@@ -290,10 +304,10 @@ def main(argv=None) -> None:
     reference.add_argument("--style", help="a style's name: a held-out reference clip of it")
     reference.add_argument("--style-video", type=Path, help="our renderer's .npz, or a .npy of frames (T, H, W, 3)")
     sample.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
-    sample.add_argument("--s-text", type=float, default=SAMPLE_DEFAULTS["s_text"], help="text scale (2-way: its scale s)")
-    sample.add_argument("--s-style", type=float, default=SAMPLE_DEFAULTS["s_style"], help="style scale (3-way)")
+    sample.add_argument("--s-text", type=guidance_scale, default=SAMPLE_DEFAULTS["s_text"], help="text scale (2-way: its scale s)")
+    sample.add_argument("--s-style", type=guidance_scale, default=SAMPLE_DEFAULTS["s_style"], help="style scale (3-way)")
     sample.add_argument("--length", type=int, default=120, help="frames at 20 fps, a multiple of 4 in 40..196")
-    sample.add_argument("--temperature", type=float, default=1.0)
+    sample.add_argument("--temperature", type=positive_number, default=1.0, help="of the diffusion head's noise")
     sample.add_argument("--seed", type=int, default=0)
     sample.add_argument("--out", type=Path, default=Path("sample.gif"))
     sample.add_argument("--joints", type=Path, default=None, help="also write the (T, 22, 3) joints here")
@@ -305,8 +319,8 @@ def main(argv=None) -> None:
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--checkpoint", type=Path, default=None, help="default: the scale's trained run")
     evaluate.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
-    evaluate.add_argument("--s-text", type=float, default=SAMPLE_DEFAULTS["s_text"])
-    evaluate.add_argument("--s-style", type=float, default=SAMPLE_DEFAULTS["s_style"])
+    evaluate.add_argument("--s-text", type=guidance_scale, default=SAMPLE_DEFAULTS["s_text"])
+    evaluate.add_argument("--s-style", type=guidance_scale, default=SAMPLE_DEFAULTS["s_style"])
     evaluate.add_argument("--s-style-sweep", type=style_scales, default=None, metavar="S,S,...",
                           help="instead: the Table 2 sweep, 3-way at --s-text over these s_style (e.g. 1,2,3,4,5)")
     evaluate.add_argument("--device", default="cpu")
@@ -316,7 +330,7 @@ def main(argv=None) -> None:
     reproduce.add_argument("--seed", type=int, default=0)
     reproduce.add_argument("--device", default="cpu")
     reproduce.add_argument("--out", type=Path, default=Path("results"))
-    reproduce.add_argument("--workers", type=int, default=None,
+    reproduce.add_argument("--workers", type=positive_int, default=None,
                            help="processes that train and sample side by side (default: 2 on a CPU, 1 on a GPU)")
     link = commands.add_parser("link-world", help="make a scale's world over real HumanML3D and 100STYLE (links, no copies)")
     link.add_argument("--humanml3d", type=Path, required=True, help="HumanML3D in its layout (new_joint_vecs/, texts/, ...)")
@@ -326,23 +340,23 @@ def main(argv=None) -> None:
     link.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.command == "link-world":
-        link_world_job(args)
+        link_world_command(args)
     elif args.command == "main":
-        main_job(args.scale, args.seed, args.out)
+        main_command(args.scale, args.seed, args.out)
     elif args.command == "render":
-        render_job(args.scale, args.seed)
+        render_command(args.scale, args.seed)
     elif args.command == "features":
-        features_job(args.scale, args.seed, args.device)
+        features_command(args.scale, args.seed, args.device)
     elif args.command == "train-dualae":
-        train_dualae_job(args.scale, args.seed, args.device, args.out)
+        train_dualae_command(args.scale, args.seed, args.device, args.out)
     elif args.command == "train":
-        train_job(args.scale, args.seed, args.device, args.out)
+        train_command(args.scale, args.seed, args.device, args.out)
     elif args.command == "sample":
-        sample_job(args)
+        sample_command(args)
     elif args.command == "evaluate":
-        evaluate_job(args)
+        evaluate_command(args)
     elif args.command == "reproduce":
-        reproduce_job(args)
+        reproduce_command(args)
 
 
 if __name__ == "__main__":

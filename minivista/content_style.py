@@ -27,12 +27,13 @@ from .evaluation import Evaluators, EvaluationConfig, Setting, sample_motions, s
 from .evaluators import embed_motions
 from .guidance import Guidance
 from .probes import linear_probe
-from .stage2 import Stage2Data, load_vista
+from .stage2 import load_vista
+from .tokens import TokenData
 from .text import TextEncoder
 
 
 @torch.no_grad()
-def token_probes(model, data: Stage2Data) -> dict:
+def token_probes(model, data: TokenData) -> dict:
     """{representation: {label: held-out top-1}} with each label's chance (its most common test value)."""
     train, test = data.style["train"], data.style["test"]
     labels = {"style": lambda clip: data.styles[clip.style], "content_code": lambda clip: clip.meta["content_code"]}
@@ -48,14 +49,14 @@ def token_probes(model, data: Stage2Data) -> dict:
     return out
 
 
-def reference_captions(data: Stage2Data) -> dict[str, str]:
+def reference_captions(data: TokenData) -> dict[str, str]:
     """Each style-set clip's first caption, by id: what the reference video shows being done."""
     return {clip.id: clip.captions[0] for clips in data.style.values() for clip in clips}
 
 
 @torch.no_grad()
 def reference_leak(motions: list[np.ndarray], setting: Setting, evaluators: Evaluators, text_encoder: TextEncoder,
-                   data: Stage2Data) -> float:
+                   data: TokenData) -> float:
     """Share of motions nearer, in the evaluator's space, to their reference's own caption than to their prompt."""
     captions = reference_captions(data)
     motion = embed_motions(evaluators.text_motion, motions)
@@ -70,7 +71,7 @@ def point(scores: dict, leak: float) -> dict:
             "skating": scores["skating"], "mpjpe_cm": scores["mpjpe_cm"]}
 
 
-def ground_truth_point(transfer: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
+def ground_truth_point(transfer: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: TokenData,
                        config: EvaluationConfig) -> dict:
     """The true styled motions' own point on the content–style plane."""
     truth = [torch.from_numpy(m) for m in transfer.prompt_motions]
@@ -79,7 +80,7 @@ def ground_truth_point(transfer: Setting, evaluators: Evaluators, text_encoder: 
 
 
 def operating_points(model, transfer: Setting, guidances: list[Guidance], evaluators: Evaluators, text_encoder: TextEncoder,
-                     data: Stage2Data, config: EvaluationConfig, seed: int = 0) -> list[dict]:
+                     data: TokenData, config: EvaluationConfig, seed: int = 0) -> list[dict]:
     """Transfer figures of one sampling seed at each guidance: one point of the plane each."""
     points = []
     for guidance in guidances:
@@ -91,7 +92,7 @@ def operating_points(model, transfer: Setting, guidances: list[Guidance], evalua
 
 
 def learning_curve(snapshots: list[Path], settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators,
-                   text_encoder: TextEncoder, data: Stage2Data, config: EvaluationConfig, seed: int = 0) -> list[dict]:
+                   text_encoder: TextEncoder, data: TokenData, config: EvaluationConfig, seed: int = 0) -> list[dict]:
     """Base R-P3 and the transfer point of each snapshot (`training.snapshot_path`), one sampling seed."""
     curve = []
     for path in snapshots:

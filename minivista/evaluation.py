@@ -31,7 +31,7 @@ from .guidance import Guidance
 from .metrics import (diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, precision_at_ranks, r_precision,
                       retrieval_ranks, style_recognition)
 from .sampling import StyleReference, features_to_motion, generate_features, style_set_features
-from .stage2 import Stage2Data
+from .tokens import TokenData
 from .text import TextEncoder
 from .training import resolve_precision
 
@@ -74,7 +74,7 @@ class Evaluators:
 # The evaluators, trained once on ground truth
 # ---------------------------------------------------------------------------------------------
 
-def evaluators_for(scale: Scale, data: Stage2Data, config: EvaluatorConfig, device: str = "cpu") -> Evaluators:
+def evaluators_for(scale: Scale, data: TokenData, config: EvaluatorConfig, device: str = "cpu") -> Evaluators:
     """Train (or load the cached) evaluators; report their own held-out accuracy."""
     config = EvaluatorConfig(**{**asdict(config), "text_dim": data.content["train"][0].text.shape[1],
                                 "num_styles": len(data.styles)})
@@ -124,7 +124,7 @@ def clip_frames(length: int) -> int:
     return min(length // 4 * 4, 196)
 
 
-def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> dict[str, Setting]:
+def settings_for(scale: Scale, data: TokenData, config: EvaluationConfig) -> dict[str, Setting]:
     features = style_set_features(scale)
     by_style: dict[int, list] = {}
     for clip in data.style["test"]:
@@ -163,7 +163,7 @@ def settings_for(scale: Scale, data: Stage2Data, config: EvaluationConfig) -> di
 # Scoring
 # ---------------------------------------------------------------------------------------------
 
-def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
+def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: TokenData,
           group: int, seed: int) -> dict:
     """Every metric that applies to one sampled setting (R-Precision needs at least `group` prompts)."""
     motions = [g.numpy() for g in generated]
@@ -189,7 +189,7 @@ def score(generated: list[torch.Tensor], setting: Setting, evaluators: Evaluator
     return out
 
 
-def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, text_encoder: TextEncoder, data: Stage2Data,
+def ground_truth_scores(settings: dict[str, Setting], evaluators: Evaluators, text_encoder: TextEncoder, data: TokenData,
                         group: int) -> dict:
     """The same metrics on each prompt's own held-out ground truth: the floor every model is read
     against. `fid_split_half` is FID between two random halves of the setting's real motions: what
@@ -211,7 +211,7 @@ def setting_guidance(name: str, guidance: Guidance) -> Guidance:
 
 
 def sample_setting(model, setting: Setting, guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
-                   data: Stage2Data, config: EvaluationConfig, seed: int, replication: int) -> dict:
+                   data: TokenData, config: EvaluationConfig, seed: int, replication: int) -> dict:
     """One replication of one setting, sampled from seed + 1000 · replication and scored: its metrics."""
     generated = sample_motions(model, setting, guidance, text_encoder, config, seed + 1000 * replication)
     return score(generated, setting, evaluators, text_encoder, data, config.group, seed + replication)
@@ -230,7 +230,7 @@ def sample_motions(model, setting: Setting, guidance: Guidance, text_encoder: Te
 
 
 def evaluate_model(model, settings: dict[str, Setting], guidance: Guidance, evaluators: Evaluators, text_encoder: TextEncoder,
-                   data: Stage2Data, config: EvaluationConfig, seed: int = 0, which=("styled", "transfer", "base"),
+                   data: TokenData, config: EvaluationConfig, seed: int = 0, which=("styled", "transfer", "base"),
                    replications: int | None = None) -> dict:
     """{setting: {metric: (mean, half-width)}} over replications; base runs without style whatever the guidance."""
     replications = replications or config.replications

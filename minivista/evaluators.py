@@ -26,7 +26,7 @@ from einops import rearrange
 from torch import nn
 
 from .io import atomic_torch_save
-from .training import load_checkpoint
+from .training import fit_classifier, load_checkpoint
 
 EVALUATOR_VERSION = 2  # bump when the architecture or training changes: cached evaluators are retrained
 
@@ -132,16 +132,13 @@ def train_text_motion(motions: list[np.ndarray], texts: list[np.ndarray], config
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = TextMotionEvaluator(config).to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
-    for _ in range(config.steps):
+
+    def batch_loss():
         picks = rng.integers(len(motions), size=config.batch)
         motion, lengths = pad([motions[i] for i in picks], device)
         text = torch.from_numpy(np.stack([texts[i][rng.integers(len(texts[i]))] for i in picks])).to(device)
-        loss = model.loss(motion, lengths, text)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-    return model.eval().requires_grad_(False)
+        return model.loss(motion, lengths, text)
+    return fit_classifier(model, batch_loss, config.steps, config.lr).eval().requires_grad_(False)
 
 
 def train_style_evaluator(motions: list[np.ndarray], labels: list[int], config: EvaluatorConfig, seed: int = 0,
@@ -149,16 +146,13 @@ def train_style_evaluator(motions: list[np.ndarray], labels: list[int], config: 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = StyleEvaluator(config).to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
     labels_tensor = torch.tensor(labels)
-    for _ in range(config.steps):
+
+    def batch_loss():
         picks = rng.integers(len(motions), size=config.batch)
         motion, lengths = pad([motions[i] for i in picks], device)
-        loss = F.cross_entropy(model(motion, lengths), labels_tensor[picks].to(device))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-    return model.eval().requires_grad_(False)
+        return F.cross_entropy(model(motion, lengths), labels_tensor[picks].to(device))
+    return fit_classifier(model, batch_loss, config.steps, config.lr).eval().requires_grad_(False)
 
 
 def save_evaluator(path, model: nn.Module, kind: str, report: dict) -> None:

@@ -47,6 +47,19 @@ def atomic_write_json(path: str | Path, value) -> Path:
     return atomic_write_text(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
+def json_ready(value):
+    """`value` with numpy scalars as Python numbers and NaN or infinity as None: strict JSON has no NaN."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # a value that could not be measured is null
+    return value
+
+
 def atomic_save_npy(path: str | Path, array: np.ndarray) -> Path:
     buffer = io.BytesIO()
     np.save(buffer, np.asarray(array))

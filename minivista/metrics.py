@@ -148,3 +148,24 @@ def mean_interval(values) -> tuple[float, float]:
     if len(values) < 2:
         return float(values.mean()), float("nan")
     return float(values.mean()), float(student_t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
+
+
+def average_ranks(values) -> np.ndarray:
+    """Ranks 1..n, tied values sharing the mean of their ranks: (96.9, 97.9, 97.9) -> (1, 2.5, 2.5).
+    Values are compared to 9 decimals, so that fractions averaged in a different order still tie."""
+    values = np.round(np.asarray(values, dtype=float), 9)
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values))
+    ranks[order] = np.arange(1, len(values) + 1)
+    for value in np.unique(values):
+        ranks[values == value] = ranks[values == value].mean()
+    return ranks
+
+
+def spearman(x, y) -> float:
+    """Spearman's ρ: the Pearson correlation of the average ranks. Breaking ties by position
+    instead would read a saturated, flat run of values as a rising one."""
+    x_ranks, y_ranks = average_ranks(x), average_ranks(y)
+    if x_ranks.std() == 0 or y_ranks.std() == 0:
+        return float("nan")  # all tied: no order to correlate
+    return float(np.corrcoef(x_ranks, y_ranks)[0, 1])

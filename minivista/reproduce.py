@@ -33,10 +33,9 @@ sampled once (`row_units`).
 
 from __future__ import annotations
 
-import os
 import platform
 import time
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
@@ -50,17 +49,17 @@ from .config import Scale
 from .evaluation import (evaluation_config, evaluators_for, ground_truth_scores, sample_setting, setting_guidance,
                          settings_for, summarise, table1_row)
 from .guidance import Guidance
-from .io import atomic_write_json, atomic_write_text
+from .io import atomic_write_json, atomic_write_text, json_ready
+from .report import NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
+from .schedule import Job, default_workers, run_schedule
 from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
-from .stage2 import (STAGE2_PRESETS, Stage2Config, load_vista, make_text_encoder, prepare_data, run_dir, stage1_model, trunk_path,
-                     style_classifier, train_vista)
+from .stage2 import STAGE2_PRESETS, Stage2Config, load_vista, run_dir, stage1_model, style_classifier, train_vista, trunk_path
+from .text import make_text_encoder
+from .tokens import prepare_data
 
 ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule", "other reference")
 FROM_TRUNK = ("none", "no cycle", "no schedule", "other reference")  # VISTA's model and tokens: they continue its content trunk
 TRUNK = "content trunk"
-FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
-NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
-RECOMMENDED_ROW = "VISTA-recommended"
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
 # Steps of every ablation run and of its reference after the content-first steps: 300 full steps
 # (about 6 min on one thread) keep the whole reproduction within 90 minutes on two cores.
@@ -285,15 +284,6 @@ def unit_name(unit: tuple) -> str:
 # One schedule for training and sampling
 # ---------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Job:
-    function: Callable
-    args: tuple
-    cost: float                        # its work, in Stage 2 steps of the full method on one thread
-    needs: tuple = ()                  # names of the jobs that must finish before it starts
-    given_needs: bool = False          # whether it is called with {need: result} after its args
-
-
 # Measured on one thread here (2026-12-13): a Stage 2 step of the full method 1.3 s, the evaluators
 # 640 s, sampling 96 prompts of one setting 20 s (2-way; 3-way runs three branches to two), the
 # classifier's tokens and 600 steps (on two threads) about 50 s; a DualAE step costs about a quarter of a
@@ -334,76 +324,6 @@ def reproduction_jobs(scale: Scale, device: str, progress: bool, classifier_thre
     jobs[RECOMMENDED_ROW] = Job(recommended_job, (scale, device), 9 * 1.5 * SAMPLING_COST,
                                 needs=tuple(unit_name(unit) for unit in candidate_units(config)), given_needs=True)
     return jobs
-
-
-def _run_here(function: Callable, *args) -> Future:
-    future = Future()
-    future.set_result(function(*args))
-    return future
-
-
-def critical_paths(jobs: dict[str, Job]) -> dict[str, float]:
-    """Each job's cost plus the costliest chain of jobs that wait on it: the work its start unlocks.
-
-    Starting the job with the longest such path first is the classic list-scheduling rule: a cheap
-    job that every long run waits on (the classifier) goes before a costlier one that nothing waits on."""
-    waiting_on = {name: [other for other, job in jobs.items() if name in job.needs] for name in jobs}
-    paths: dict[str, float] = {}
-
-    def path(name: str, chain: tuple) -> float:
-        if name in chain:
-            raise ValueError(f"jobs {sorted(chain[chain.index(name):])} wait on each other")
-        if name not in paths:
-            paths[name] = jobs[name].cost + max((path(other, chain + (name,)) for other in waiting_on[name]), default=0.0)
-        return paths[name]
-    for name in jobs:
-        path(name, ())
-    return paths
-
-
-def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: int = 1,
-                 on_done: Callable | None = None) -> tuple[dict, dict]:
-    """Run every job, at most `workers` at once (in the pool's processes, or here one by one without
-    one); each job's result, and the seconds from the start at which it finished, by name.
-
-    Whenever a worker frees, of the jobs whose needs are done the one with the longest critical
-    path starts. Sampling a run thus begins as soon as it and the evaluators are trained, and fills
-    the time a worker would otherwise sit idle while the other trains the last run."""
-    start = time.perf_counter()
-    unknown = {need for job in jobs.values() for need in job.needs} - set(jobs)
-    if unknown:
-        raise ValueError(f"jobs need {sorted(unknown)}, which are not in the schedule")
-    priority = critical_paths(jobs)
-    submit, workers = (pool.submit, workers) if pool is not None else (_run_here, 1)
-    waiting, running, results, finished_at = dict(jobs), {}, {}, {}
-    while waiting or running:
-        ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)), key=lambda name: -priority[name])
-        for name in ready[:workers - len(running)]:
-            job = waiting.pop(name)
-            args = job.args + ({need: results[need] for need in job.needs},) if job.given_needs else job.args
-            running[submit(job.function, *args)] = name
-        done, _ = wait(running, return_when=FIRST_COMPLETED)
-        for future in done:
-            name = running.pop(future)
-            results[name], finished_at[name] = future.result(), round(time.perf_counter() - start, 1)
-            if on_done:
-                on_done(name, finished_at[name])
-    return results, finished_at
-
-
-def default_workers(device: str) -> int:
-    return 1 if device != "cpu" else max(1, min(2, os.cpu_count() or 1))
-
-
-def versions() -> dict:
-    import numpy
-    out = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}
-    for name in ("sentence_transformers", "pyvista", "einops"):
-        try:
-            out[name] = __import__(name).__version__
-        except ImportError:
-            out[name] = None
-    return out
 
 
 def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False, workers: int | None = None) -> dict:
@@ -456,50 +376,10 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
         "seconds": seconds, "config": asdict(config),
     }
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "results.json", _plain(results))
+    atomic_write_json(out / "results.json", json_ready(results))
     atomic_write_text(out / "results.md", markdown(results))
     plot(results, out)
     return results
-
-
-def table2_row(s_style: float, result: dict) -> dict:
-    """One row of the Table 2 analogue from a 3-way evaluation at this s_style."""
-    row = table1_row(result)
-    return {"s_style": s_style, "styled_sra": row["styled_sra"], "styled_rp3": rp3(result["styled"]),
-            "styled_fid": row["styled_fid"], "transfer_sra": row["transfer_sra"], "transfer_rp3": row["transfer_rp3"],
-            "skating": result["transfer"]["skating"][0]}
-
-
-def rp3(summary: dict):
-    return summary["r_precision"][2][0] if "r_precision" in summary else None
-
-
-def average_ranks(values) -> np.ndarray:
-    """Ranks 1..n, tied values sharing the mean of their ranks: (96.9, 97.9, 97.9) -> (1, 2.5, 2.5).
-    Values are compared to 9 decimals, so that fractions averaged in a different order still tie."""
-    values = np.round(np.asarray(values, dtype=float), 9)
-    order = np.argsort(values, kind="stable")
-    ranks = np.empty(len(values))
-    ranks[order] = np.arange(1, len(values) + 1)
-    for value in np.unique(values):
-        ranks[values == value] = ranks[values == value].mean()
-    return ranks
-
-
-def spearman(x, y) -> float:
-    """Spearman's ρ: the Pearson correlation of the average ranks. Breaking ties by position
-    instead would read a saturated, flat run of values as a rising one."""
-    x_ranks, y_ranks = average_ranks(x), average_ranks(y)
-    if x_ranks.std() == 0 or y_ranks.std() == 0:
-        return float("nan")  # all tied: no order to correlate
-    return float(np.corrcoef(x_ranks, y_ranks)[0, 1])
-
-
-def table2_spearman(table2: list) -> dict:
-    """ρ against s_style of Table 2's SRA and R-P3 columns; None where a column has no value (R-P3 needs 32 prompts)."""
-    scales = [row["s_style"] for row in table2]
-    columns = {name: [row[name] for row in table2] for name in ("styled_sra", "styled_rp3", "transfer_sra", "transfer_rp3")}
-    return {name: spearman(scales, values) if None not in values else None for name, values in columns.items()}
 
 
 def target(value, threshold: float, at_least: bool = True) -> dict:
@@ -528,81 +408,3 @@ def targets(table1: dict, table2: list, report: dict, seconds: dict) -> dict:
                 "Table 2 styled SRA span >= 0.20": target(max(sweep) - min(sweep), 0.20),
                 "reproduce minutes <= 90": target(seconds["total"] / 60, 90, at_least=False)})
     return out
-
-
-def _plain(value):
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (np.floating, np.integer)):
-        value = value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None  # strict JSON has no NaN: a value that could not be measured is null
-    return value
-
-
-TABLE1_COLUMNS = (  # key, header, shown in percent
-    ("styled_sra", "styled SRA %", True), ("styled_rp3", "styled R-P3 %", True), ("styled_fid", "styled FID", False),
-    ("transfer_sra", "transfer SRA %", True), ("transfer_rp3", "transfer R-P3 %", True), ("transfer_joint", "transfer joint %", True),
-    ("transfer_fid", "transfer FID", False), ("transfer_mpjpe_cm", "transfer MPJPE cm", False),
-    ("base_fid", "base FID", False), ("base_rp3", "base R-P3 %", True),
-    ("styled_skating", "styled skating", False), ("transfer_skating", "transfer skating", False), ("base_skating", "base skating", False),
-)
-
-
-def markdown(results: dict) -> str:
-    def cell(value, percent=False, interval=None):
-        if value is None:
-            return "–"
-        scale, digits = (100, 1) if percent else (1, 2)
-        spread = f" ± {scale * interval:.{digits}f}" if interval is not None and np.isfinite(interval) else ""
-        return f"{scale * value:.{digits}f}{spread}"
-    steps = results["steps"]
-    lines = [f"# minivista reproduction ({results['scale']} scale, seed {results['seed']}, {results['date']})", "",
-             f"Samples per setting: {results['samples']}; sampling seeds: {results['replications']['table1']} for VISTA's "
-             f"rows, {results['replications']['sweeps']} for the ablations and Table 2. VISTA trained {steps['VISTA']} Stage 2 "
-             f"steps, the first {steps['content_first']} of them pass 1 alone; every ablation row, \"{FULL_METHOD_ROW}\" (the full "
-             f"method) included, {steps['ablations_after_content_first']} full steps after those. VISTA-recommended: "
-             f"{results['recommended']['guidance']}, chosen on {results['recommended']['chosen_on']}. "
-             f"GT's FID floor (split-half FID of the real motions): " +
-             ", ".join(f"{name} {results['table1']['GT'].get(f'{name}_fid_floor', float('nan')):.2f}" for name in ("styled", "transfer", "base")) + ".", "",
-             "## Table 1 analogue", "",
-             "Each figure is the mean over the sampling seeds ± the half-width of its 95% Student's t interval (none from one seed).", "",
-             "| row | " + " | ".join(header for _, header, _ in TABLE1_COLUMNS) + " |", "|---" * (len(TABLE1_COLUMNS) + 1) + "|"]
-    for name, row in results["table1"].items():
-        lines.append(f"| {name} | " + " | ".join(cell(row[key], percent, row.get(f"{key}_interval"))
-                                                for key, _, percent in TABLE1_COLUMNS) + " |")
-    lines += ["", "## Table 2 analogue (3-way, s_text 4.5)", "",
-              "| s_style | styled SRA % | styled R-P3 % | styled FID | transfer SRA % | transfer R-P3 % | skating |", "|---|---|---|---|---|---|---|"]
-    for row in results["table2"]:
-        lines.append(f"| {row['s_style']:.0f} | {cell(row['styled_sra'], True)} | {cell(row['styled_rp3'], True)} | {cell(row['styled_fid'])} | "
-                     f"{cell(row['transfer_sra'], True)} | {cell(row['transfer_rp3'], True)} | {cell(row['skating'])} |")
-    lines += ["", "## Targets", ""] + [f"- {name}: {cell(t['value'])} (threshold {cell(t['threshold'])}): "
-                                        f"{'met' if t['met'] else 'MISSED'}" for name, t in results["targets"].items()]
-    each = ", ".join(f"{name} {value / 60:.1f}" for name, value in results["seconds"]["each_run_when_trained"].items())
-    processes = results["processes"]
-    lines += ["", f"Wall time: {results['seconds']['total'] / 60:.1f} min (the last run trained by {results['seconds']['training'] / 60:.1f} "
-              f"min, sampling the finished runs beside it; {processes['workers']} worker processes of {processes['threads_each']} "
-              f"threads); each run's "
-              f"training when it was made, min: {each}; versions: {results['versions']}", ""]
-    return "\n".join(lines)
-
-
-def plot(results: dict, out: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    table2 = results["table2"]
-    scales = [row["s_style"] for row in table2]
-    fig, axis = plt.subplots(figsize=(5, 3))
-    axis.plot(scales, [row["styled_sra"] for row in table2], "o-", label="styled SRA")
-    axis.plot(scales, [row["styled_rp3"] for row in table2], "s--", label="styled R-P3")
-    axis.plot(scales, [row["transfer_sra"] for row in table2], "^-", label="transfer SRA")
-    axis.set_xlabel("s_style (s_text 4.5)"); axis.set_ylim(0, 1); axis.legend(fontsize=7)
-    fig.tight_layout(); fig.savefig(out / "table2_sweep.png", dpi=100); plt.close(fig)
-    rows = [name for name in results["table1"] if results["table1"][name]["styled_sra"] is not None]
-    fig, axis = plt.subplots(figsize=(6, 3))
-    axis.barh(rows, [results["table1"][r]["styled_sra"] for r in rows])
-    axis.set_xlabel("styled SRA"); axis.set_xlim(0, 1)
-    fig.tight_layout(); fig.savefig(out / "table1_sra.png", dpi=100); plt.close(fig)

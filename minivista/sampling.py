@@ -20,9 +20,11 @@ from .config import Scale, world_dir
 from .data import MAX_FRAMES, MIN_FRAMES, MotionDataset
 from .dualae import DOWNSAMPLE
 from .guidance import Guidance
-from .motion import features_to_joints
+from .motion import Normalizer, features_to_joints
 from .render import load_video
-from .text import TextEncoder
+from .stage2 import load_vista, run_dir
+from .text import TextEncoder, make_text_encoder
+from .training import load_checkpoint
 from .video_features import backbone_key, clip_features, feature_path, frozen_backbone, load_features
 from .vista import VISTA
 from .vivit import PRESETS
@@ -148,3 +150,15 @@ def generate_joints(model: VISTA, text_encoder: TextEncoder, texts: list[str], r
     """(4L, 22, 3) joints in metres per prompt; a None reference means no style (the null token)."""
     features = generate_features(model, text_encoder, texts, references, frames, guidance, seed, temperature, device)
     return [features_to_motion(f, normalizer) for f in features]
+
+
+def load_trained(scale, checkpoint: Path | None, device: str):
+    """(model, text encoder, normaliser, run config) of a trained Stage 2 run (default: the scale's run)."""
+    checkpoint = Path(checkpoint or run_dir(scale) / "checkpoint.pt")
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
+                                f"--scale {scale.name} (or pass --checkpoint)")
+    state = load_checkpoint(checkpoint)
+    model = load_vista(checkpoint, device, state)
+    text_encoder = make_text_encoder(state["run_config"]["stage2"]["text_encoder"], device=device)
+    return model, text_encoder, Normalizer.load(world_dir(scale) / "content"), state["run_config"]

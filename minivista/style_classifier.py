@@ -22,7 +22,7 @@ from einops import rearrange
 from torch import nn
 
 from .io import atomic_torch_save
-from .training import load_checkpoint
+from .training import fit_classifier, load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -65,9 +65,9 @@ def train_style_classifier(motions: list[np.ndarray], labels: list[int], config:
     generator = np.random.default_rng(seed)
     torch.manual_seed(seed)
     model = StyleClassifier(config).to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
     labels_tensor = torch.tensor(labels)
-    for _ in range(config.steps):
+
+    def batch_loss():
         picks = generator.integers(len(motions), size=config.batch)
         crops = []
         for index in picks:
@@ -78,10 +78,8 @@ def train_style_classifier(motions: list[np.ndarray], labels: list[int], config:
                 crop = np.concatenate([crop, np.repeat(crop[-1:], config.crop_frames - len(crop), axis=0)])
             crops.append(crop)
         logits = model(torch.from_numpy(np.stack(crops)).to(device))
-        loss = F.cross_entropy(logits, labels_tensor[picks].to(device))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        return F.cross_entropy(logits, labels_tensor[picks].to(device))
+    fit_classifier(model, batch_loss, config.steps, config.lr)
     atomic_torch_save(path, {"config": asdict(config), "model": model.state_dict()})
     return model.eval().requires_grad_(False)
 

@@ -227,6 +227,19 @@ class Trainer:
         return self.ema.model if self.ema else self.model
 
 
+def fit_classifier(model: nn.Module, batch_loss: Callable[[], torch.Tensor], steps: int, lr: float) -> nn.Module:
+    """The scorers' and the training classifier's loop: AdamW at a constant rate, weight decay 1e-4,
+    no clipping, EMA or checkpoint; `batch_loss()` draws a batch and returns its loss. They train
+    for seconds and are saved whole by their callers, so Trainer's resumable run is not needed."""
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    for _ in range(steps):
+        loss = batch_loss()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+    return model
+
+
 def snapshot_path(checkpoint: str | Path, step: int) -> Path:
     """Where a run keeps its weights at `step` (Trainer's snapshot_every): beside its checkpoint."""
     return Path(checkpoint).parent / "snapshots" / f"step-{step:06d}.pt"

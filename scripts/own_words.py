@@ -21,7 +21,8 @@ from minivista.evaluation import evaluation_config
 from minivista.guidance import Guidance
 from minivista.io import atomic_write_json
 from minivista.own_words import OWN_WORDS, action_classifier, check, nearest_caption_actions, ratio_of_means
-from minivista.reproduce import _plain, prepared_data, run_plan, process_text_encoder
+from minivista.io import json_ready
+from minivista.reproduce import prepared_data, process_text_encoder, run_plan
 from minivista.stage2 import load_vista
 
 
@@ -59,7 +60,7 @@ def main(argv=None) -> dict:
     output = {"scale": scale.name, "seed": scale.seed, "run": str(run.folder), "action_classifier": report, "nearest_caption_action": nearest,
               "own_words": OWN_WORDS, "checks": checks, "threads": torch.get_num_threads(),
               "seconds": round(time.perf_counter() - start, 1)}
-    atomic_write_json(args.out, _plain(output))
+    atomic_write_json(args.out, json_ready(output))
     print(f"written: {args.out}")
     return output
 

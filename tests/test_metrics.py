@@ -63,3 +63,14 @@ def test_retrieval_ranks_rank_each_pair_in_its_group_and_leave_the_leftover_out(
     assert (ranks == -1).sum() == 6 and np.all(ranks[ranks >= 0] == 0)  # 70 = 2 groups of 32 + 6 left over
     shuffled = retrieval_ranks(text, text[rng.permutation(len(text))])
     assert shuffled.max() > 20 and abs(shuffled[shuffled >= 0].mean() - 15.5) < 4  # unrelated pairs: uniform ranks 0..31
+
+
+def test_spearman_gives_tied_values_their_average_rank():
+    from minivista.metrics import average_ranks, spearman
+    assert average_ranks([0.969, 0.979, 0.99, 0.979, 0.979]).tolist() == [1, 3, 5, 3, 3]
+    assert spearman([1, 2, 3, 4, 5], [10, 20, 30, 40, 50]) == pytest.approx(1.0)
+    assert spearman([1, 2, 3, 4, 5], [5, 4, 3, 2, 1]) == pytest.approx(-1.0)
+    # a saturated sweep: ranking ties by position would call this a perfect rise (1.0)
+    assert spearman([1, 2, 3, 4, 5], [0.896, 0.958, 0.979, 0.979, 0.99]) == pytest.approx(9.5 / 95 ** 0.5)
+    assert spearman([1, 2, 3], [0.1 + 0.2, 0.3, 0.4]) == pytest.approx(0.866, abs=1e-3)  # 0.1 + 0.2 ties 0.3
+    assert np.isnan(spearman([1, 2, 3], [0.99, 0.99, 0.99]))  # a flat sweep has no trend, rising or falling

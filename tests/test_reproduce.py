@@ -6,8 +6,6 @@ fills both tables. What it checks is the shape and sanity of the results, not th
 """
 
 import json
-import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -70,7 +68,7 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     sweep = json.loads(swept.read_text())
     assert [row["s_style"] for row in sweep["table2"]] == [1, 3, 5]
     assert set(sweep["table2"][0]) == set(results["table2"][0])
-    from minivista.reproduce import spearman
+    from minivista.metrics import spearman
     expected = spearman([1, 3, 5], [row["transfer_rp3"] for row in sweep["table2"]])
     written = sweep["spearman"]["transfer_rp3"]
     if np.isnan(expected):  # a flat column has no order; JSON has no NaN, so it is written as null
@@ -83,6 +81,7 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
     """Each process's torch generator starts from a seed of its own, so a network built before
     seeding differs from process to process (two 1000-step VISTAs of one seed did)."""
     from dataclasses import replace
+
     from minivista.config import get_scale
     from minivista.stage1 import STAGE1_PRESETS, train_dualae
     from minivista.stage2 import STAGE2_PRESETS, train_vista
@@ -103,6 +102,7 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
 
 def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
     from dataclasses import replace
+
     from minivista.config import get_scale
     from minivista.stage2 import STAGE2_PRESETS, train_vista
     main(["features", "--scale", "ci"])
@@ -118,6 +118,7 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
     """Every step draws from generators seeded by (seed, step), and the trunk is the whole state
     at the end of the content-first steps, so sharing it between runs changes nothing they learn."""
     from dataclasses import replace
+
     from minivista.config import get_scale
     from minivista.stage2 import STAGE2_PRESETS, train_vista, trunk_path
     main(["features", "--scale", "ci"])
@@ -165,6 +166,7 @@ def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
 
 def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     from dataclasses import replace
+
     from minivista.config import get_scale
     from minivista.reproduce import ABLATION_STEPS, FROM_TRUNK, run_plan
     from minivista.stage2 import trunk_path
@@ -184,57 +186,21 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     assert all(run.trunk == trunk_path(plan["VISTA"].folder, vista) for run in plan.values() if run.trunk)
 
 
-def _log_job(log, name, seconds):
-    log.append(("start", name))
-    time.sleep(seconds)
-    log.append(("end", name))
-    return name.upper()
-
-
-def test_schedule_starts_a_job_after_its_needs_and_the_longest_critical_path_first():
-    from minivista.reproduce import Job, run_schedule
-    log = []
-    jobs = {"train a": Job(_log_job, (log, "train a", 0.2), cost=10), "train b": Job(_log_job, (log, "train b", 0.05), cost=5),
-            "train c": Job(_log_job, (log, "train c", 0.05), cost=4),
-            "sample a": Job(_log_job, (log, "sample a", 0.01), cost=1, needs=("train a", "train b")),
-            "sample c": Job(_log_job, (log, "sample c", 0.01), cost=2, needs=("train c",))}
-    with ThreadPoolExecutor(2) as pool:
-        results, finished_at = run_schedule(jobs, pool, workers=2)
-    assert results == {name: name.upper() for name in jobs} and set(finished_at) == set(jobs)
-    for name, job in jobs.items():
-        for need in job.needs:
-            assert log.index(("end", need)) < log.index(("start", name)), (need, name)
-    running = 0
-    for event, _ in log:
-        running += 1 if event == "start" else -1
-        assert running <= 2
-    assert [name for event, name in log if event == "start"][:2] == ["train a", "train b"]
-    assert log.index(("start", "sample c")) < log.index(("end", "train a"))  # sampling fills the wait for a long run
-
-    log.clear()
-    results, _ = run_schedule(jobs)  # no pool: one by one, here
-    assert [name for event, name in log if event == "start"] == ["train a", "train b", "train c", "sample c", "sample a"]
-
-    log.clear()  # a cheap job that a costly one waits on goes before a costlier one that nothing waits on
-    gated = {"other": Job(_log_job, (log, "other", 0), cost=5), "gate": Job(_log_job, (log, "gate", 0), cost=1),
-             "long": Job(_log_job, (log, "long", 0), cost=10, needs=("gate",))}
-    run_schedule(gated)
-    assert [name for event, name in log if event == "start"] == ["gate", "long", "other"]
-
-
-def test_schedule_refuses_needs_it_cannot_meet():
-    from minivista.reproduce import Job, run_schedule
-    with pytest.raises(ValueError, match="not in the schedule"):
-        run_schedule({"sample": Job(print, (), 1, needs=("train",))})
-    with pytest.raises(ValueError, match="wait on each other"):
-        run_schedule({"a": Job(print, (), 1, needs=("b",)), "b": Job(print, (), 1, needs=("a",))})
-
-
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
     from minivista.evaluation import evaluation_config
-    from minivista.reproduce import (MEAN_POOLING_DUALAE, RECOMMENDED_ROW, TRUNK, candidate_units, critical_paths, evaluation_tasks,
-                                     reproduction_jobs, row_units, run_plan, unit_name)
+    from minivista.report import RECOMMENDED_ROW
+    from minivista.reproduce import (
+        MEAN_POOLING_DUALAE,
+        TRUNK,
+        candidate_units,
+        critical_paths,
+        evaluation_tasks,
+        reproduction_jobs,
+        row_units,
+        run_plan,
+        unit_name,
+    )
     scale = get_scale("small")  # the costs are the small scale's
     config = evaluation_config(scale)
     jobs = reproduction_jobs(scale, "cpu", progress=False)
@@ -260,14 +226,6 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
     assert set(jobs[RECOMMENDED_ROW].needs) == {unit_name(unit) for unit in candidate_units(config)} and jobs[RECOMMENDED_ROW].given_needs
     paths = critical_paths(jobs)  # every run waits on the classifier, so it goes first though it is cheap
     assert paths["classifier"] == max(paths.values()) and jobs["classifier"].cost < jobs["evaluators"].cost
-
-
-def test_a_job_given_its_needs_receives_their_results():
-    from minivista.reproduce import Job, run_schedule
-    jobs = {"a": Job(str.upper, ("a",), 1), "b": Job(str.upper, ("b",), 1),
-            "both": Job(lambda prefix, needed: prefix + needed["a"] + needed["b"], ("+",), 1, needs=("a", "b"), given_needs=True)}
-    results, _ = run_schedule(jobs)
-    assert results["both"] == "+AB"
 
 
 def test_the_recommended_point_has_the_highest_joint_then_the_highest_rp3():
@@ -302,17 +260,3 @@ def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_o
         torch.set_num_threads(before)
 
 
-def test_spearman_gives_tied_values_their_average_rank():
-    from minivista.reproduce import average_ranks, spearman
-    assert average_ranks([0.969, 0.979, 0.99, 0.979, 0.979]).tolist() == [1, 3, 5, 3, 3]
-    assert spearman([1, 2, 3, 4, 5], [10, 20, 30, 40, 50]) == pytest.approx(1.0)
-    assert spearman([1, 2, 3, 4, 5], [5, 4, 3, 2, 1]) == pytest.approx(-1.0)
-    # a saturated sweep: ranking ties by position would call this a perfect rise (1.0)
-    assert spearman([1, 2, 3, 4, 5], [0.896, 0.958, 0.979, 0.979, 0.99]) == pytest.approx(9.5 / 95 ** 0.5)
-    assert spearman([1, 2, 3], [0.1 + 0.2, 0.3, 0.4]) == pytest.approx(0.866, abs=1e-3)  # 0.1 + 0.2 ties 0.3
-    assert np.isnan(spearman([1, 2, 3], [0.99, 0.99, 0.99]))  # a flat sweep has no trend, rising or falling
-
-
-def test_results_write_an_unmeasurable_value_as_null():
-    from minivista.reproduce import _plain
-    assert _plain({"trend": np.float64("nan"), "rows": [np.float32(0.5), float("inf")]}) == {"trend": None, "rows": [0.5, None]}

@@ -3,14 +3,18 @@
 import numpy as np
 import pytest
 import torch
+from helpers import trained_like
 
-from minivista.__main__ import load_trained, main
+from minivista.__main__ import main
 from minivista.config import get_scale
 from minivista.data import transfer_pairs
+from minivista.guidance import Guidance
 from minivista.metrics import mpjpe
-from minivista.sampling import check_request, pick_reference, read_style_video, reference_clips, style_from_video
+from minivista.sampling import (check_request, generate_features, load_trained, pick_reference, read_style_video, reference_clips,
+                                style_from_video)
 from minivista.stage2 import load_vista
 from minivista.style_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
+from minivista.text import HashEncoder
 from minivista.training import TrainConfig, Trainer
 
 
@@ -76,6 +80,18 @@ def test_sample_command_needs_exactly_one_style_reference():
         main(["sample", "--text", "a person walks", "--style", "Robot", "--style-video", "x.npy"])
 
 
+def test_the_cli_checks_its_numbers_and_the_request_before_it_loads_a_model(tmp_path, capsys):
+    missing = str(tmp_path / "none.pt")  # were a model loaded first, these would fail on the missing checkpoint
+    for flag, value in (("--s-text", "nan"), ("--s-style", "-1"), ("--temperature", "0"), ("--s-text", "four")):
+        with pytest.raises(SystemExit):
+            main(["sample", "--text", "a person walks", "--style", "Robot", flag, value, "--checkpoint", missing])
+        assert flag in capsys.readouterr().err
+    with pytest.raises(ValueError, match="length 50 frames"):
+        main(["sample", "--text", "a person walks", "--style", "Robot", "--length", "50", "--checkpoint", missing])
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--workers", "0"])
+
+
 def test_training_style_classifier_learns_and_round_trips(tmp_path):
     rng = np.random.default_rng(0)
     motions = [rng.standard_normal((60, 67)).astype(np.float32) + 2.0 * (k % 3) * np.eye(67, dtype=np.float32)[k % 3]
@@ -109,3 +125,45 @@ def test_mpjpe_known_answers():
     assert mpjpe(motion[:20], shifted) < 1e-12                # compared over the shorter length
     with pytest.raises(ValueError, match="motions must"):
         mpjpe(motion[:, :5], motion)
+
+
+@pytest.mark.parametrize("guidance", [Guidance("2way", 4.5), Guidance("3way", 4.5, 2.0)])
+def test_sampling_is_reproducible_for_a_seed_and_has_the_asked_lengths(guidance):
+    model = trained_like()
+    text, style = torch.randn(2, 12), torch.randn(2, 24)
+    run = [model.generate(text, style, [5, 9], guidance, generator=torch.Generator().manual_seed(s)) for s in (3, 3, 4)]
+    assert [m.shape for m in run[0]] == [(20, 67), (36, 67)]
+    assert all(torch.equal(a, b) for a, b in zip(run[0], run[1]))
+    assert not torch.equal(run[0][1], run[2][1])
+
+
+def test_without_a_style_3way_samples_what_2way_samples():
+    """Why evaluation samples base (no style) as 2-way whatever the guidance, and reproduce lets its
+    2-way and 3-way rows share those samples: with the null style, 3-way's style term is zero."""
+    from minivista.evaluation import setting_guidance
+    model = trained_like()
+    text, null_style = torch.randn(2, 12), torch.zeros(2, 24)
+    two, three = (model.generate(text, null_style, [5, 9], guidance, generator=torch.Generator().manual_seed(3))
+                  for guidance in (Guidance("2way", 4.5), Guidance("3way", 4.5, 2.0)))
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(two, three))
+    styled = model.generate(text, torch.randn(2, 24), [5, 9], Guidance("3way", 4.5, 2.0), generator=torch.Generator().manual_seed(3))
+    assert not torch.allclose(styled[0], three[0], atol=1e-3)  # with a style the two differ: the check above can fail
+    assert setting_guidance("base", Guidance("3way", 4.5, 2.0)) == Guidance("2way", 4.5)
+    assert setting_guidance("styled", Guidance("3way", 4.5, 2.0)) == Guidance("3way", 4.5, 2.0)
+
+
+def test_generated_features_are_float32_under_bf16_autocast():
+    """Evaluation samples in bf16 autocast; the evaluators and metrics read float32 motions."""
+    model = trained_like()
+    encoder = HashEncoder(dim=12)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        features = generate_features(model, encoder, ["walk forward", "turn left"], [None, None], [40, 60], Guidance(), seed=0)
+    assert [f.dtype for f in features] == [torch.float32] * 2 and [f.shape for f in features] == [(40, 67), (60, 67)]
+
+
+def test_sampling_rejects_lengths_out_of_range():
+    model = trained_like()
+    with pytest.raises(ValueError, match="lengths must be"):
+        model.sample_tokens(torch.randn(1, 12), torch.zeros(1, 24), [21], Guidance())
+    with pytest.raises(ValueError, match="lengths must be"):
+        model.sample_tokens(torch.randn(1, 12), torch.zeros(1, 24), [0], Guidance())

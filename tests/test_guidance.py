@@ -1,0 +1,41 @@
+"""guidance.py: the 2-way and 3-way formulas reduce to single branches; batched branches equal sequential ones."""
+
+import pytest
+import torch
+from helpers import small_mlp
+
+from minivista.guidance import BRANCHES, NULL, STYLE_ONLY, TEXT_AND_STYLE, TEXT_ONLY, Guidance, combine, guided_epsilon
+
+
+def branch_values():
+    g = torch.Generator().manual_seed(0)
+    return {b: torch.randn(3, 4, generator=g) for b in (TEXT_AND_STYLE, NULL, TEXT_ONLY, STYLE_ONLY)}
+
+
+def test_guidance_formulas_reduce_to_single_branches():
+    e = branch_values()
+    assert torch.allclose(combine(Guidance("2way", s_text=1.0), e), e[TEXT_AND_STYLE])
+    assert torch.allclose(combine(Guidance("2way", s_text=0.0), e), e[NULL])
+    assert torch.allclose(combine(Guidance("3way", s_text=1.0, s_style=0.0), e), e[TEXT_ONLY])
+    assert torch.allclose(combine(Guidance("3way", s_text=0.0, s_style=1.0), e), e[STYLE_ONLY])
+    assert torch.allclose(combine(Guidance("3way", s_text=0.0, s_style=0.0), e), e[NULL])
+    assert torch.allclose(combine(Guidance("3way-style-first", s_text=1.0, s_style=1.0), e), e[TEXT_AND_STYLE])
+    assert torch.allclose(combine(Guidance("3way-style-first", s_text=0.0, s_style=1.0), e), e[STYLE_ONLY])
+    assert torch.allclose(combine(Guidance("none"), e), e[TEXT_AND_STYLE])
+    with pytest.raises(ValueError, match="unknown guidance"):
+        Guidance("4way")
+
+
+@pytest.mark.parametrize("mode", sorted(BRANCHES))
+def test_batched_branches_equal_sequential_ones(mode):
+    torch.manual_seed(0)
+    mlp = small_mlp()
+    for p in mlp.parameters():  # make every layer matter
+        torch.nn.init.normal_(p, std=0.2)
+    guidance = Guidance(mode, s_text=3.0, s_style=1.5)
+    x, t = torch.randn(9, 6), torch.randint(0, 100, (9,))
+    contexts = {b: torch.randn(9, 10) for b in guidance.branches}
+    style = torch.randn(9, 5)
+    batched = guided_epsilon(mlp.net, guidance, x, t, contexts, style, batched=True)
+    sequential = guided_epsilon(mlp.net, guidance, x, t, contexts, style, batched=False)
+    assert torch.allclose(batched, sequential, atol=1e-5)
