@@ -15,7 +15,7 @@ import torch
 from minivista import pipeline
 from minivista.config import get_scale, video_dir
 from minivista.render import load_video
-from minivista.stage1 import evaluate, run_dir, summary_line, train_dualae
+from minivista.dualae_training import evaluate, run_dir, summary_line, train_dualae
 from minivista.video_features import clip_features
 
 

@@ -15,7 +15,7 @@ import torch
 
 from minivista.config import get_scale
 from minivista.guidance import Guidance
-from minivista.stage2 import STAGE2_PRESETS, load_vista, run_dir
+from minivista.vista_training import STAGE2_PRESETS, load_vista, run_dir
 from minivista.dualae import DualAE
 from minivista.vista import VISTA
 

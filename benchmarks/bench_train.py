@@ -25,7 +25,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from minivista import pipeline
 from minivista.config import get_scale
 from minivista.cross_batch import TermGuard, cross_batch_step
-from minivista.stage2 import STAGE2_PRESETS, style_classifier
+from minivista.vista_training import STAGE2_PRESETS, style_classifier
 from minivista.text import make_text_encoder
 from minivista.tokens import collate, prepare_data
 from minivista.vista import VISTA

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from minivista.config import Scale, get_scale
-from minivista.io import atomic_save_npy, atomic_write_json, atomic_write_text
+from minivista.atomic_io import atomic_save_npy, atomic_write_json, atomic_write_text
 from minivista.motion import Normalizer, canonicalize, joints_to_features
 
 from .actions import ACTIONS, ARM_ACTIONS, build_segment, compose, overlay

@@ -27,7 +27,7 @@ from .config import SCALES, get_scale, world_dir
 def main_command(scale_name: str | None, seed: int, out: Path) -> dict:
     from data_synth import PAPER_STYLES, build_datasets
 
-    from .io import atomic_write_json
+    from .atomic_io import atomic_write_json
     from .render import Renderer
     from .viewing import animate_skeletons, save_gif
 
@@ -110,7 +110,7 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
 
 def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
     from . import pipeline
-    from .stage1 import evaluate, summary_line, train_dualae
+    from .dualae_training import evaluate, summary_line, train_dualae
 
     scale = get_scale(scale_name, seed)
     pipeline.features(scale, device, progress=True)
@@ -139,7 +139,7 @@ SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
 
 def sample_command(args) -> dict:
     from .guidance import Guidance
-    from .io import atomic_save_npy
+    from .atomic_io import atomic_save_npy
     from .sampling import check_request, generate_joints, load_trained, style_by_name, style_from_video
     from .viewing import animate_skeletons, save_gif
 
@@ -165,13 +165,13 @@ def sample_command(args) -> dict:
 
 
 def evaluate_command(args) -> dict:
-    from .evaluation import evaluate_model, evaluation_config, evaluators_for, settings_for
+    from .evaluation_protocol import evaluate_model, evaluation_config, evaluators_for, settings_for
     from .guidance import Guidance
-    from .io import atomic_write_json, json_ready
+    from .atomic_io import atomic_write_json, json_ready
     from .report import table2_row, table2_spearman
     from .reproduce import table2_task
     from .sampling import load_trained
-    from .stage2 import run_dir, stage1_model
+    from .vista_training import run_dir, stage1_model
     from .tokens import prepare_data
 
     scale = get_scale(args.scale, args.seed)
@@ -210,7 +210,7 @@ def evaluate_command(args) -> dict:
 
 def reproduce_command(args) -> dict:
     from . import pipeline
-    from .evaluation import evaluation_config
+    from .evaluation_protocol import evaluation_config
     from .reproduce import reproduce
 
     scale = get_scale(args.scale, args.seed)

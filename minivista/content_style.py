@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .evaluation import Evaluators, EvaluationConfig, Setting, sample_motions, score, setting_guidance
+from .evaluation_protocol import Evaluators, EvaluationConfig, Setting, sample_motions, score, setting_guidance
 from .evaluators import embed_motions
 from .guidance import Guidance
 from .probes import linear_probe
-from .stage2 import load_vista
+from .vista_training import load_vista
 from .tokens import TokenData
 from .text import TextEncoder
 

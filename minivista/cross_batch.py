@@ -30,7 +30,7 @@ from .tokens import TokenClip
 from .vista import VISTA
 
 if TYPE_CHECKING:
-    from .stage2 import Stage2Config
+    from .vista_training import Stage2Config
 
 
 class TermGuard:

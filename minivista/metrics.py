@@ -1,4 +1,4 @@
-"""Metrics on motions. This file starts with the physical ones; evaluation adds the learned ones.
+"""Metrics on motions. This file starts with the physical ones; evaluation_protocol.py adds the learned ones.
 
 MPJPE: mean per-joint position error. With `align_pelvis` (the default) the pelvis is subtracted
 in every frame first (Human3.6M's protocol 1, MoMask's reconstruction MPJPE): the pose's error.

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .io import atomic_save_npy
+from .atomic_io import atomic_save_npy
 from .skeleton import FACE_JOINTS, NUM_JOINTS
 
 FEATURE_DIM = 67

@@ -22,7 +22,7 @@ from dataclasses import asdict, replace
 import numpy as np
 
 from .config import Scale, artifact_dir
-from .evaluation import Setting, clip_frames, sample_motions
+from .evaluation_protocol import Setting, clip_frames, sample_motions
 from .evaluators import (EvaluatorConfig, classify_styles, load_evaluator, save_evaluator, train_style_evaluator, version_key)
 from .guidance import Guidance
 from .metrics import mean_interval

@@ -4,10 +4,10 @@
     renders     both views of every style-set clip (render.py)                          video_dir(scale)
     backbone    the frozen ViViT: self-supervised, or random where that probes better (video_features.py)
     features    the backbone's features of every style clip, cached
-    dualae      Stage 1, the Dual-channel Autoencoder (stage1.py)
+    dualae      Stage 1, the Dual-channel Autoencoder (dualae_training.py)
     tokens      both sets through the frozen DualAE, every caption through the text encoder (tokens.py)
-    vista       Stage 2 (stage2.py)
-    evaluators  the text–motion and style evaluators that score generated motion (evaluation.py)
+    vista       Stage 2 (vista_training.py)
+    evaluators  the text–motion and style evaluators that score generated motion (evaluation_protocol.py)
 
 Each step calls the one above it first, so asking for any artifact builds whatever it needs and
 nothing more, and a second call only loads. Commands, benchmarks and notebooks ask here.
@@ -18,11 +18,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from .config import Scale, video_dir
-from .evaluation import evaluation_config, evaluators_for
+from .evaluation_protocol import evaluation_config, evaluators_for
 from .real_world import prepare_world
 from .render import render_dataset
-from .stage1 import run_dir as stage1_run_dir
-from .stage2 import STAGE2_PRESETS, Stage2Config, stage1_model, train_vista
+from .dualae_training import run_dir as stage1_run_dir
+from .vista_training import STAGE2_PRESETS, Stage2Config, stage1_model, train_vista
 from .text import make_text_encoder
 from .tokens import TokenData, prepare_data
 from .video_features import backbone_key, compute_features, feature_path, frozen_backbone
@@ -65,7 +65,7 @@ def tokens(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint
 
 
 def vista(scale: Scale, device: str = "cpu", progress: bool = False, config: Stage2Config | None = None, out: Path | None = None):
-    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report) of stage2.train_vista."""
+    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report) of vista_training.train_vista."""
     dualae(scale, device, progress)
     return train_vista(scale, config, out=out, device=device, progress=progress)
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from .config import Scale, world_dir
 from .data import read_meta
-from .io import atomic_write_json, atomic_write_text
+from .atomic_io import atomic_write_json, atomic_write_text
 
 LINKED = ("new_joint_vecs", "new_joints", "texts")
 COPIED = ("train.txt", "val.txt", "test.txt", "Mean.npy", "Std.npy")

@@ -24,7 +24,7 @@ import numpy as np
 
 from .config import RenderConfig
 from .data import read_meta
-from .io import atomic_save_npz, atomic_write_json
+from .atomic_io import atomic_save_npz, atomic_write_json
 from .skeleton import NUM_JOINTS, PARENTS, rest_joints
 
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")  # headless, before VTK loads

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .evaluation import table1_row
+from .evaluation_protocol import table1_row
 from .metrics import spearman
 
 FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against

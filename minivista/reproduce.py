@@ -46,14 +46,14 @@ import numpy as np
 import torch
 
 from .config import Scale
-from .evaluation import (evaluation_config, evaluators_for, ground_truth_scores, sample_setting, setting_guidance,
+from .evaluation_protocol import (evaluation_config, evaluators_for, ground_truth_scores, sample_setting, setting_guidance,
                          settings_for, summarise, table1_row)
 from .guidance import Guidance
-from .io import atomic_write_json, atomic_write_text, json_ready
+from .atomic_io import atomic_write_json, atomic_write_text, json_ready
 from .report import NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
 from .schedule import Job, default_workers, run_schedule
-from .stage1 import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
-from .stage2 import STAGE2_PRESETS, Stage2Config, load_vista, run_dir, stage1_model, style_classifier, train_vista, trunk_path
+from .dualae_training import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
+from .vista_training import STAGE2_PRESETS, Stage2Config, load_vista, run_dir, stage1_model, style_classifier, train_vista, trunk_path
 from .text import make_text_encoder
 from .tokens import prepare_data
 

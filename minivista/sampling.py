@@ -22,7 +22,7 @@ from .dualae import DOWNSAMPLE
 from .guidance import Guidance
 from .motion import Normalizer, features_to_joints
 from .render import load_video
-from .stage2 import load_vista, run_dir
+from .vista_training import load_vista, run_dir
 from .text import TextEncoder, make_text_encoder
 from .training import load_checkpoint
 from .video_features import backbone_key, clip_features, feature_path, frozen_backbone, load_features
@@ -135,7 +135,7 @@ def generate_features(model: VISTA, text_encoder: TextEncoder, texts: list[str],
             video = torch.from_numpy(reference.video_features)[None].to(device)
             tokens.append(model.style_token(model.pooled_video(video))[0])
     generator = torch.Generator(device).manual_seed(seed)
-    # float(): under bf16 autocast (evaluation.py) the decoder's output is bf16
+    # float(): under bf16 autocast (evaluation_protocol.py) the decoder's output is bf16
     return [m.float().cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
 
 

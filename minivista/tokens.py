@@ -20,7 +20,7 @@ import torch
 from .config import Scale, artifact_dir, world_dir
 from .data import MotionDataset
 from .dualae import DOWNSAMPLE
-from .io import atomic_save_npz
+from .atomic_io import atomic_save_npz
 from .motion import Normalizer
 from .text import TextEncoder
 

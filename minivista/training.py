@@ -24,7 +24,7 @@ from typing import Callable
 import torch
 from torch import nn
 
-from .io import atomic_torch_save
+from .atomic_io import atomic_torch_save
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ import torch
 
 from .config import Scale, artifact_dir, video_dir, world_dir
 from .data import read_meta
-from .io import atomic_save_npz, atomic_torch_save, atomic_write_json
+from .atomic_io import atomic_save_npz, atomic_torch_save, atomic_write_json
 from .probes import linear_probe
 from .render import load_video
 from .vivit import PRESETS, ViViT, clip_windows, preprocess

@@ -18,11 +18,11 @@ import torch
 
 from minivista.config import get_scale
 from minivista.content_style import ground_truth_point, learning_curve, operating_points, token_probes
-from minivista.evaluation import evaluation_config
+from minivista.evaluation_protocol import evaluation_config
 from minivista.guidance import Guidance
-from minivista.io import atomic_write_json
+from minivista.atomic_io import atomic_write_json
 from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
-from minivista.stage2 import load_vista
+from minivista.vista_training import load_vista
 
 GUIDANCES = ([Guidance("2way", s) for s in (1.5, 2.5, 3.5, 4.5, 6.0)]
              + [Guidance("3way", 4.5, s) for s in (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)]

@@ -17,13 +17,13 @@ from pathlib import Path
 import torch
 
 from minivista.config import get_scale
-from minivista.evaluation import evaluation_config
+from minivista.evaluation_protocol import evaluation_config
 from minivista.guidance import Guidance
-from minivista.io import atomic_write_json
+from minivista.atomic_io import atomic_write_json
 from minivista.own_words import OWN_WORDS, action_classifier, check, nearest_caption_actions, ratio_of_means
-from minivista.io import json_ready
+from minivista.atomic_io import json_ready
 from minivista.reproduce import prepared_data, process_text_encoder, run_plan
-from minivista.stage2 import load_vista
+from minivista.vista_training import load_vista
 
 
 def main(argv=None) -> dict:

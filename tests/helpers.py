@@ -6,7 +6,7 @@ import torch
 from minivista.diffmlp import DiffMLP, DiffMLPConfig
 from minivista.diffusion import DiffusionConfig
 from minivista.dualae import DualAE, DualAEConfig
-from minivista.style_classifier import StyleClassifier, StyleClassifierConfig
+from minivista.style_feature_classifier import StyleClassifier, StyleClassifierConfig
 from minivista.tokens import TokenClip, collate
 from minivista.vista import VISTA, VISTAConfig
 

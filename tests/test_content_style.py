@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from minivista.content_style import reference_leak, token_probes
-from minivista.evaluation import Evaluators, Setting
+from minivista.evaluation_protocol import Evaluators, Setting
 from minivista.sampling import StyleReference
 from minivista.text import HashEncoder
 

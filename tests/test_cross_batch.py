@@ -6,7 +6,7 @@ import torch
 from helpers import VISTA_CONFIG, batches, classifier, clips, tiny_vista
 
 from minivista.cross_batch import TermGuard, condition_dropout, content_pass, cross_batch_step, cycle_latents, cycle_pass
-from minivista.stage2 import Stage2Config
+from minivista.vista_training import Stage2Config
 
 
 def test_cycle_pass_detaches_the_styled_prediction():

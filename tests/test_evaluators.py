@@ -7,7 +7,7 @@ import torch
 from minivista.evaluators import (EvaluatorConfig, StyleEvaluator, TextMotionEvaluator, classify_styles, embed_motions,
                                   load_evaluator, pad, save_evaluator, train_style_evaluator, train_text_motion)
 from minivista.metrics import r_precision
-from minivista.style_classifier import StyleClassifier, StyleClassifierConfig
+from minivista.style_feature_classifier import StyleClassifier, StyleClassifierConfig
 
 CONFIG = EvaluatorConfig(text_dim=8, width=16, embed_dim=16, num_styles=3, steps=120, batch=32, lr=3e-3)
 

@@ -11,8 +11,8 @@ from minivista.config import SCALES, get_scale, world_dir
 from minivista.data import MotionDataset, read_meta
 from minivista.dualae import DOWNSAMPLE
 from minivista.real_world import link_world, prepare_world
-from minivista.stage1 import STAGE1_PRESETS
-from minivista.stage2 import STAGE2_PRESETS
+from minivista.dualae_training import STAGE1_PRESETS
+from minivista.vista_training import STAGE2_PRESETS
 from minivista.text import CLIP_WEIGHTS_ENV, MissingTextEncoder, make_text_encoder
 from minivista.video_features import PRETRAINED_ENV, frozen_backbone
 from minivista.vivit import PRESETS

@@ -23,6 +23,7 @@ def artifacts(tmp_path_factory):
         yield folder
 
 
+@pytest.mark.slow
 def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     out = tmp_path / "results"
     main(["reproduce", "--scale", "ci", "--out", str(out)])
@@ -77,14 +78,15 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
         assert written == pytest.approx(expected)
 
 
+@pytest.mark.slow
 def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifacts, tmp_path):
     """Each process's torch generator starts from a seed of its own, so a network built before
     seeding differs from process to process (two 1000-step VISTAs of one seed did)."""
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.stage1 import STAGE1_PRESETS, train_dualae
-    from minivista.stage2 import STAGE2_PRESETS, train_vista
+    from minivista.dualae_training import STAGE1_PRESETS, train_dualae
+    from minivista.vista_training import STAGE2_PRESETS, train_vista
     main(["features", "--scale", "ci"])  # the world, its renders and features, when run alone
     scale = get_scale("ci")
     stage1, stage2 = STAGE1_PRESETS["ci"], STAGE2_PRESETS["ci"]
@@ -100,11 +102,12 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
         assert all(torch.equal(first[name], second[name]) for name in first), stage
 
 
+@pytest.mark.slow
 def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.stage2 import STAGE2_PRESETS, train_vista
+    from minivista.vista_training import STAGE2_PRESETS, train_vista
     main(["features", "--scale", "ci"])
     config = STAGE2_PRESETS["ci"]
     config = replace(config, content_first_steps=3, style_reference="other", cycle_probability=1.0,
@@ -114,13 +117,14 @@ def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifac
     assert all("content/diffusion" in h for h in trainer.history) and report["skipped_terms"] == 0
 
 
+@pytest.mark.slow
 def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_run_does(artifacts, tmp_path):
     """Every step draws from generators seeded by (seed, step), and the trunk is the whole state
     at the end of the content-first steps, so sharing it between runs changes nothing they learn."""
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.stage2 import STAGE2_PRESETS, train_vista, trunk_path
+    from minivista.vista_training import STAGE2_PRESETS, train_vista, trunk_path
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
     config = STAGE2_PRESETS["ci"]
@@ -140,9 +144,10 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
         train_vista(scale, replace(config, content_first_steps=1), out=tmp_path / "wrong", trunk=trunk_path(tmp_path / "stopped", config))
 
 
+@pytest.mark.slow
 def test_the_operating_point_is_chosen_on_transfer_sources_that_the_transfer_setting_never_reads(artifacts):
     from minivista.config import get_scale
-    from minivista.evaluation import evaluation_config, settings_for
+    from minivista.evaluation_protocol import evaluation_config, settings_for
     from minivista.reproduce import prepared_data, run_plan
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
@@ -159,6 +164,7 @@ def test_evaluate_refuses_a_malformed_style_sweep(capsys):
         assert "--s-style-sweep" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_a_missing_checkpoint(artifacts, tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m minivista train"):
         main(["evaluate", "--scale", "ci", "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "r.json")])
@@ -169,7 +175,7 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
 
     from minivista.config import get_scale
     from minivista.reproduce import ABLATION_STEPS, FROM_TRUNK, run_plan
-    from minivista.stage2 import trunk_path
+    from minivista.vista_training import trunk_path
     scale = get_scale("ci")
     plan = run_plan(scale)
     vista, reference = plan["VISTA"].config, plan["none"].config
@@ -188,7 +194,7 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
 
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
-    from minivista.evaluation import evaluation_config
+    from minivista.evaluation_protocol import evaluation_config
     from minivista.report import RECOMMENDED_ROW
     from minivista.reproduce import (
         MEAN_POOLING_DUALAE,

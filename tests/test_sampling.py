@@ -12,8 +12,8 @@ from minivista.guidance import Guidance
 from minivista.metrics import mpjpe
 from minivista.sampling import (check_request, generate_features, load_trained, pick_reference, read_style_video, reference_clips,
                                 style_from_video)
-from minivista.stage2 import load_vista
-from minivista.style_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
+from minivista.vista_training import load_vista
+from minivista.style_feature_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
 from minivista.text import HashEncoder
 from minivista.training import TrainConfig, Trainer
 
@@ -140,7 +140,7 @@ def test_sampling_is_reproducible_for_a_seed_and_has_the_asked_lengths(guidance)
 def test_without_a_style_3way_samples_what_2way_samples():
     """Why evaluation samples base (no style) as 2-way whatever the guidance, and reproduce lets its
     2-way and 3-way rows share those samples: with the null style, 3-way's style term is zero."""
-    from minivista.evaluation import setting_guidance
+    from minivista.evaluation_protocol import setting_guidance
     model = trained_like()
     text, null_style = torch.randn(2, 12), torch.zeros(2, 24)
     two, three = (model.generate(text, null_style, [5, 9], guidance, generator=torch.Generator().manual_seed(3))

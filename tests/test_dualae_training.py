@@ -1,4 +1,4 @@
-"""stage1.py: a trained DualAE loads back with its normaliser, checkpoints and feature caches refuse what is not theirs, video statistics."""
+"""dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints and feature caches refuse what is not theirs, video statistics."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import torch
 from helpers import STAGE1_CONFIG
 
 from minivista.dualae import DualAE
-from minivista.io import atomic_save_npz
+from minivista.atomic_io import atomic_save_npz
 from minivista.training import TrainConfig, Trainer, load_checkpoint
 from minivista.video_features import load_features
 
@@ -26,7 +26,7 @@ def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
 
 
 def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
-    from minivista.stage1 import load_dualae
+    from minivista.dualae_training import load_dualae
     mean, std = torch.linspace(-1, 1, 67), torch.linspace(0.5, 2, 67)
     video_mean, video_std = torch.full((2, 24), 0.8), torch.linspace(0.02, 0.08, 48).reshape(2, 24)
     model = DualAE(STAGE1_CONFIG, mean, std, video_mean, video_std)
@@ -42,7 +42,7 @@ def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
 
 
 def test_video_features_are_standardised_before_the_first_convolution():
-    from minivista.stage1 import TrainingClip, video_statistics
+    from minivista.dualae_training import TrainingClip, video_statistics
     rng = np.random.default_rng(0)
     offset, spread = rng.uniform(0.5, 1.0, (2, 1, 24)), rng.uniform(0.02, 0.08, (2, 1, 24))
     clips = [TrainingClip(str(i), np.zeros((8, 67)), (offset + spread * rng.standard_normal((2, 50, 24))).astype(np.float32))

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
-from .io import atomic_torch_save
+from .atomic_io import atomic_torch_save
 from .training import fit_classifier, load_checkpoint
 
 

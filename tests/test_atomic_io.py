@@ -1,11 +1,11 @@
-"""io.py: atomic writes leave no half file and keep the umask's permissions; JSON without NaN."""
+"""atomic_io.py: atomic writes leave no half file and keep the umask's permissions; JSON without NaN."""
 
 import os
 
 import numpy as np
 import pytest
 
-from minivista.io import atomic_write_bytes
+from minivista.atomic_io import atomic_write_bytes
 
 
 def test_atomic_write_leaves_no_half_file(tmp_path, monkeypatch):
@@ -33,5 +33,5 @@ def test_atomic_write_gives_the_file_the_umasks_permissions_not_a_private_tempor
 
 
 def test_json_ready_writes_an_unmeasurable_value_as_null():
-    from minivista.io import json_ready
+    from minivista.atomic_io import json_ready
     assert json_ready({"trend": np.float64("nan"), "rows": [np.float32(0.5), float("inf")]}) == {"trend": None, "rows": [0.5, None]}

@@ -1,11 +1,11 @@
-"""stage2.py: a short Stage 2 run lowers the loss, and its snapshots keep the state at every interval."""
+"""vista_training.py: a short Stage 2 run lowers the loss, and its snapshots keep the state at every interval."""
 
 import numpy as np
 import torch
 from helpers import VISTA_CONFIG, batches, classifier, tiny_vista
 
 from minivista.cross_batch import TermGuard, cross_batch_step
-from minivista.stage2 import Stage2Config
+from minivista.vista_training import Stage2Config
 from minivista.training import TrainConfig, Trainer
 
 

@@ -20,8 +20,8 @@ from .config import Scale, artifact_dir
 from .cross_batch import TermGuard, other_references, cross_batch_step
 from .diffusion import DiffusionConfig
 from .dualae import DualAE, DualAEConfig
-from .stage1 import STAGE1_PRESETS, load_dualae, run_dir as stage1_run_dir, train_dualae
-from .style_classifier import (StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier)
+from .dualae_training import STAGE1_PRESETS, load_dualae, run_dir as stage1_run_dir, train_dualae
+from .style_feature_classifier import (StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier)
 from .text import make_text_encoder
 from .tokens import TokenData, TokenClip, collate, prepare_data
 from .training import TrainConfig, Trainer, kept_state_path, load_checkpoint
