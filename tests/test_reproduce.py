@@ -196,17 +196,9 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
     from minivista.config import get_scale
     from minivista.evaluation_protocol import evaluation_config
     from minivista.report import RECOMMENDED_ROW
-    from minivista.reproduce import (
-        MEAN_POOLING_DUALAE,
-        TRUNK,
-        candidate_units,
-        critical_paths,
-        evaluation_tasks,
-        reproduction_jobs,
-        row_units,
-        run_plan,
-        unit_name,
-    )
+    from minivista.reproduce import (MEAN_POOLING_DUALAE, TRUNK, candidate_units, evaluation_tasks, reproduction_jobs, row_units,
+                                     run_plan, unit_name)
+    from minivista.schedule import critical_paths
     scale = get_scale("small")  # the costs are the small scale's
     config = evaluation_config(scale)
     jobs = reproduction_jobs(scale, "cpu", progress=False)
