@@ -235,35 +235,25 @@ def link_world_command(args) -> dict:
     return summary
 
 
-def guidance_scale(text: str) -> float:
-    """A guidance scale: a finite number >= 0 (checked here, before any model is loaded)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number; give a guidance scale such as 4.5") from None
-    if not np.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: a guidance scale must be a finite number >= 0, such as 4.5")
-    return value
+def checked_number(cast, lowest: float, lowest_allowed: bool, example: str):
+    """An argparse type: a finite `cast` number above `lowest` (or at it, where allowed), checked
+    when the command line is read, before any model is loaded."""
+    bound = f"{'>=' if lowest_allowed else '>'} {lowest:g}"
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number: give a finite number {bound}, such as {example}") from None
+        if not np.isfinite(value) or value < lowest or (value == lowest and not lowest_allowed):
+            raise argparse.ArgumentTypeError(f"{text!r}: give a finite number {bound}, such as {example}")
+        return value
+    return parse
 
 
-def positive_number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number > 0, such as 1.0")
-    return value
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number >= 1")
-    return value
+guidance_scale = checked_number(float, 0, True, "4.5")
+positive_number = checked_number(float, 0, False, "1.0")
+positive_int = checked_number(int, 1, True, "2")
 
 
 def style_scales(text: str) -> list[float]:
