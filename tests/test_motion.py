@@ -1,3 +1,5 @@
+"""motion.py and skeleton.py: forward kinematics, the 67 features against real HumanML3D, their inverse, normalisation."""
+
 import numpy as np
 import pytest
 import torch

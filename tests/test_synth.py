@@ -1,3 +1,5 @@
+"""data_synth: every style on every action is plausible, styles keep the path, the datasets agree with their meta, captions vary."""
+
 import json
 
 import numpy as np

@@ -1,3 +1,5 @@
+"""text.py: the null caption, MiniLM offline by default, one vector per caption whatever it is encoded with, install instructions."""
+
 import sys
 
 import pytest

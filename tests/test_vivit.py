@@ -1,3 +1,5 @@
+"""vivit.py: the golden test against transformers.VivitModel, token shapes and order, preprocessing, windows, the paper preset."""
+
 import pytest
 import torch
 
