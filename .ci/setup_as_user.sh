@@ -45,7 +45,7 @@ verdict "setup_env.sh as an ordinary user succeeds" "$status"
 grep -q "headless rendering works" "$log"; verdict "the user's setup rendered" $?
 [ ! -e "$apt_log" ]; verdict "no package manager ran for the user" $?
 
-as_user .venv/bin/python -m pytest -q -p no:cacheprovider tests/test_render_data_io.py >"$log" 2>&1 && status=0 || status=$?
+as_user .venv/bin/python -m pytest -q -p no:cacheprovider tests/test_render.py >"$log" 2>&1 && status=0 || status=$?
 tail -n 3 "$log"
 verdict "the renderer's tests pass as the user" "$status"
 
