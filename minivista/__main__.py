@@ -100,8 +100,7 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
 
     scale = get_scale(scale_name, seed)
     print(scale.describe())
-    path = pipeline.features(scale, device, progress=True)
-    _, report = pipeline.backbone(scale, device)
+    path, report = pipeline.features(scale, device, progress=True)
     summary = {k: report[k] for k in ("choice", "source", "margin", "probes", "keys", "ssl_seconds") if k in report}
     print(json.dumps(summary, indent=2))
     print(f"features: {path}")

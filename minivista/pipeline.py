@@ -5,12 +5,12 @@
     backbone    the frozen ViViT: self-supervised, or random where that probes better (video_features.py)
     features    the backbone's features of every style clip, cached
     dualae      Stage 1, the Dual-channel Autoencoder (dualae_training.py)
-    tokens      both sets through the frozen DualAE, every caption through the text encoder (tokens.py)
-    vista       Stage 2 (vista_training.py)
-    evaluators  the text–motion and style evaluators that score generated motion (evaluation_protocol.py)
+    vista       Stage 2 (vista_training.py), on the DualAE's tokens (tokens.py)
 
 Each step calls the one above it first, so asking for any artifact builds whatever it needs and
-nothing more, and a second call only loads. Commands, benchmarks and notebooks ask here.
+nothing more, and a second call only loads. The commands and benchmarks ask here. The
+evaluators, and the tokens they and the reproduction's runs share, are made by reproduce.py
+(`prepared_data`, `process_evaluators`), which keeps them once per worker process.
 """
 
 from __future__ import annotations
@@ -18,13 +18,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from .config import Scale, video_dir
-from .evaluation_protocol import evaluation_config, evaluators_for
 from .real_world import prepare_world
 from .render import render_dataset
 from .dualae_training import run_dir as stage1_run_dir
-from .vista_training import STAGE2_PRESETS, Stage2Config, stage1_model, train_vista
-from .text import make_text_encoder
-from .tokens import TokenData, prepare_data
+from .vista_training import Stage2Config, stage1_model, train_vista
 from .video_features import backbone_key, compute_features, feature_path, frozen_backbone
 
 
@@ -43,13 +40,13 @@ def backbone(scale: Scale, device: str = "cpu", progress: bool = False):
     return frozen_backbone(scale, device, progress=progress)
 
 
-def features(scale: Scale, device: str = "cpu", progress: bool = False) -> Path:
-    """The cached features of the style set under the frozen backbone; their file."""
-    model, _ = backbone(scale, device, progress)
+def features(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[Path, dict]:
+    """The cached features of the style set under the frozen backbone: (their file, the backbone's report)."""
+    model, report = backbone(scale, device, progress)
     key = backbone_key(model, scale)
     if not feature_path(scale, key).exists():
         compute_features(model, scale, key, "style", device, progress=progress)
-    return feature_path(scale, key)
+    return feature_path(scale, key), report
 
 
 def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
@@ -58,18 +55,9 @@ def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint
     return stage1_model(scale, device, progress, checkpoint or stage1_run_dir(scale) / "checkpoint.pt")
 
 
-def tokens(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None) -> TokenData:
-    """Both sets as the DualAE's tokens, with the scale's text encoder's caption embeddings."""
-    model, video_features = dualae(scale, device, progress, checkpoint)
-    return prepare_data(scale, model, make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder), video_features)
-
-
 def vista(scale: Scale, device: str = "cpu", progress: bool = False, config: Stage2Config | None = None, out: Path | None = None):
-    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report) of vista_training.train_vista."""
-    dualae(scale, device, progress)
+    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report) of vista_training.train_vista,
+    which loads the DualAE itself (training it first if missing): only the features are made here."""
+    features(scale, device, progress)
     return train_vista(scale, config, out=out, device=device, progress=progress)
 
-
-def evaluators(scale: Scale, device: str = "cpu", progress: bool = False):
-    """The evaluators, trained on the default DualAE's held-out ground truth (cached)."""
-    return evaluators_for(scale, tokens(scale, device, progress), evaluation_config(scale).evaluator, device)
