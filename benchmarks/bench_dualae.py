@@ -13,9 +13,9 @@ import numpy as np
 import torch
 
 from minivista import pipeline
-from minivista.config import get_scale, video_dir
+from minivista.config import get_scale
 from minivista.render import load_video
-from minivista.dualae_training import evaluate, run_dir, summary_line, train_dualae
+from minivista.dualae_training import evaluate, summary_line
 from minivista.video_features import clip_features
 
 
@@ -30,17 +30,18 @@ def main():
     backbone, report = pipeline.backbone(scale, args.device, progress=True)  # the world and its renders first, if missing
     print(f"backbone: {report['choice']} (probes {report['probes']})")
 
-    clips = sorted(video_dir(scale).glob("*.npz"))[:40]
-    videos = [load_video(video_dir(scale), p.stem) for p in clips]
+    videos_folder = pipeline.video_dir(scale)
+    clips = sorted(videos_folder.glob("*.npz"))[:40]
+    videos = [load_video(videos_folder, p.stem) for p in clips]
     start = time.perf_counter()
     for video in videos:
         clip_features(backbone, video, scale.video.feature_batch, args.device)
     print(f"feature extraction: {len(videos) / (time.perf_counter() - start):.1f} clips/s (both views, {torch.get_num_threads()} threads)")
 
-    checkpoint = run_dir(scale) / "checkpoint.pt"  # the default config's run
+    checkpoint = pipeline.dualae_run_dir(scale) / "checkpoint.pt"  # the default config's run
     if checkpoint.exists():
         print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")
-    trainer, data = train_dualae(scale, device=args.device, progress=True)
+    trainer, data = pipeline.dualae_run(scale, device=args.device, progress=True)
     print(f"DualAE training: {trainer.step} steps in {trainer.seconds / 60:.1f} min at {trainer.precision} (budget 10 min), "
           f"{trainer.skipped} skipped non-finite steps")
     metrics = evaluate(trainer.inference_model, data, "test", args.device)

@@ -13,9 +13,10 @@ import time
 
 import torch
 
+from minivista import pipeline
 from minivista.config import get_scale
 from minivista.guidance import Guidance
-from minivista.vista_training import STAGE2_PRESETS, load_vista, run_dir
+from minivista.vista_training import load_vista
 from minivista.dualae import DualAE
 from minivista.vista import VISTA
 
@@ -28,11 +29,11 @@ def main():
     parser.add_argument("--count", type=int, default=32)
     args = parser.parse_args()
     scale = get_scale(args.scale, 0)
-    checkpoint = run_dir(scale) / "checkpoint.pt"
+    checkpoint = pipeline.vista_run_dir(scale) / "checkpoint.pt"
     if checkpoint.exists():
         model, source = load_vista(checkpoint, args.device), f"trained model {checkpoint}"
     else:
-        config = STAGE2_PRESETS[scale.name].vista
+        config = pipeline.stage2_config(scale).vista
         model, source = VISTA(config, DualAE()).to(args.device).eval(), "untrained model of the preset (no checkpoint yet)"
     c = model.config
     print(f"{source}; {c.iterations} iterations x {c.diffusion.sample_steps} diffusion steps, {args.count} motions "

@@ -25,9 +25,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from minivista import pipeline
 from minivista.config import get_scale
 from minivista.cross_batch import TermGuard, cross_batch_step
-from minivista.vista_training import STAGE2_PRESETS, style_classifier
-from minivista.text import make_text_encoder
-from minivista.tokens import collate, prepare_data
+from minivista.tokens import collate
 from minivista.vista import VISTA
 
 
@@ -56,13 +54,13 @@ def main():
     if args.threads:
         torch.set_num_threads(args.threads)
     scale = get_scale(args.scale, 0)
-    config = STAGE2_PRESETS[scale.name]
+    config = pipeline.stage2_config(scale)
     print(scale.describe())
     dualae, features = pipeline.dualae(scale, args.device, progress=True)  # the world, renders and features first, if missing
-    data = prepare_data(scale, dualae, make_text_encoder(config.text_encoder), features)
+    data = pipeline.tokens(scale, dualae, features, pipeline.text_encoder(scale, config))
     vista_config = replace(config.vista, text_dim=data.content["train"][0].text.shape[1])
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std).to(args.device).train()
-    classifier, _ = style_classifier(scale, data, config.classifier, args.device)
+    classifier, _ = pipeline.training_classifier(scale, data, config, args.device)
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
     rng = np.random.default_rng(0)
 

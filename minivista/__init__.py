@@ -1,5 +1,8 @@
-"""minivista: a notebook-first reference implementation of VISTA (Video-Injected Stylized Text-to-Animation)."""
+"""minivista: a notebook-first reference implementation of VISTA (Video-Injected Stylized Text-to-Animation).
 
-from .config import Scale, artifact_dir, get_scale, video_dir, world_dir
+Where each artifact of a scale is built, and in what order: `minivista.pipeline`.
+"""
 
-__all__ = ["Scale", "artifact_dir", "get_scale", "video_dir", "world_dir"]
+from .config import Scale, get_scale
+
+__all__ = ["Scale", "get_scale"]

@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import SCALES, get_scale, world_dir
+from .config import SCALES, get_scale
 
 
 def main_command(scale_name: str | None, seed: int, out: Path) -> dict:
     from data_synth import PAPER_STYLES, build_datasets
 
     from .atomic_io import atomic_write_json
+    from .pipeline import world_dir
     from .render import Renderer
     from .viewing import animate_skeletons, save_gif
 
@@ -68,14 +69,15 @@ MAIN_STYLES = ("Aeroplane", "Robot", "Chicken")
 def sample_grid(scale, out: Path, seed: int) -> list[dict]:
     """Each of MAIN_PROMPTS in each of MAIN_STYLES with 3-way guidance at the paper's scales."""
     from .guidance import Guidance
-    from .sampling import generate_joints, load_trained, style_by_name
+    from .pipeline import style_reference, trained_vista
+    from .sampling import generate_joints
     from .viewing import animate_skeletons, save_gif
 
-    model, text_encoder, normalizer, _ = load_trained(scale, None, "cpu")
+    model, text_encoder, normalizer, _ = trained_vista(scale, None, "cpu")
     guidance = Guidance(SAMPLE_DEFAULTS["cfg"], SAMPLE_DEFAULTS["s_text"], SAMPLE_DEFAULTS["s_style"])
     results = []
     for style in MAIN_STYLES:
-        reference = style_by_name(style, scale)
+        reference = style_reference(style, scale)
         joints = generate_joints(model, text_encoder, list(MAIN_PROMPTS), [reference] * len(MAIN_PROMPTS),
                                  [120] * len(MAIN_PROMPTS), guidance, seed, normalizer)
         for text, motion in zip(MAIN_PROMPTS, joints):
@@ -100,7 +102,7 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
 
     scale = get_scale(scale_name, seed)
     print(scale.describe())
-    path, report = pipeline.features(scale, device, progress=True)
+    path, _, report = pipeline.features(scale, device, progress=True)
     summary = {k: report[k] for k in ("choice", "source", "margin", "probes", "keys", "ssl_seconds") if k in report}
     print(json.dumps(summary, indent=2))
     print(f"features: {path}")
@@ -109,11 +111,10 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
 
 def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
     from . import pipeline
-    from .dualae_training import evaluate, summary_line, train_dualae
+    from .dualae_training import evaluate, summary_line
 
     scale = get_scale(scale_name, seed)
-    pipeline.features(scale, device, progress=True)
-    trainer, data = train_dualae(scale, out=out, device=device, progress=True)
+    trainer, data = pipeline.dualae_run(scale, device=device, progress=True, out=out)
     metrics = evaluate(trainer.inference_model, data, "test", device)
     print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
                       "skipped_steps": trainer.skipped}, indent=2))
@@ -125,7 +126,7 @@ def train_command(scale_name: str | None, seed: int, device: str, out: Path | No
     from . import pipeline
 
     scale = get_scale(scale_name, seed)
-    trainer, data, report = pipeline.vista(scale, device, progress=True, out=out)
+    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=True)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
               "skipped_steps": trainer.skipped, **report, "last_losses": last}
@@ -137,19 +138,21 @@ SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
 
 
 def sample_command(args) -> dict:
+    from . import pipeline
     from .guidance import Guidance
     from .atomic_io import atomic_save_npy
-    from .sampling import check_request, generate_joints, load_trained, style_by_name, style_from_video
+    from .sampling import check_request, generate_joints, style_from_video
     from .viewing import animate_skeletons, save_gif
 
     scale = get_scale(args.scale, 0)
     check_request([args.text], [args.length])  # the request first: a bad one fails before any model loads
     guidance = Guidance(args.cfg, args.s_text, args.s_style)
     if args.style_video:
-        reference = style_from_video(args.style_video, scale, args.device)
+        backbone, _ = pipeline.backbone(scale, args.device)
+        reference = style_from_video(args.style_video, backbone, scale.video.feature_batch, args.device)
     else:
-        reference = style_by_name(args.style, scale)
-    model, text_encoder, normalizer, _ = load_trained(scale, args.checkpoint, args.device)
+        reference = pipeline.style_reference(args.style, scale)
+    model, text_encoder, normalizer, _ = pipeline.trained_vista(scale, args.checkpoint, args.device)
     joints = generate_joints(model, text_encoder, [args.text], [reference], [args.length], guidance, args.seed, normalizer,
                              args.temperature, args.device)[0]
     title = f"{args.text} | {reference.name} | {args.cfg} seed {args.seed}"
@@ -164,27 +167,25 @@ def sample_command(args) -> dict:
 
 
 def evaluate_command(args) -> dict:
-    from .evaluation_protocol import evaluate_model, evaluation_config, evaluators_for, settings_for
+    from . import pipeline
+    from .evaluation_protocol import evaluate_model
     from .guidance import Guidance
     from .atomic_io import atomic_write_json, json_ready
     from .report import table2_row, table2_spearman
     from .reproduce import table2_task
-    from .sampling import load_trained
-    from .vista_training import run_dir, stage1_model
-    from .tokens import prepare_data
 
     scale = get_scale(args.scale, args.seed)
-    config = evaluation_config(scale)
-    model, text_encoder, _, run_config = load_trained(scale, args.checkpoint, args.device)
-    checkpoint = args.checkpoint or run_dir(scale) / "checkpoint.pt"
+    config = pipeline.evaluation_config(scale)
+    model, text_encoder, _, run_config = pipeline.trained_vista(scale, args.checkpoint, args.device)
+    checkpoint = args.checkpoint or pipeline.vista_run_dir(scale) / "checkpoint.pt"
     stage1 = Path(run_config["stage1_checkpoint"])
-    dualae, features = stage1_model(scale, args.device, checkpoint=stage1)
-    data = prepare_data(scale, dualae, text_encoder, features)
+    dualae, features = pipeline.dualae(scale, args.device, checkpoint=stage1)
+    data = pipeline.tokens(scale, dualae, features, text_encoder)
     if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):
         raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
                          "it was trained on other data; pass the scale it was trained at, or train again")
-    evaluators = evaluators_for(scale, data, config.evaluator, args.device)
-    settings = settings_for(scale, data, config)
+    evaluators = pipeline.evaluators(scale, data, config, args.device)
+    settings = pipeline.settings(scale, data, config)
     start = time.perf_counter()
     output = {"checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
     if args.s_style_sweep:
@@ -209,11 +210,10 @@ def evaluate_command(args) -> dict:
 
 def reproduce_command(args) -> dict:
     from . import pipeline
-    from .evaluation_protocol import evaluation_config
     from .reproduce import reproduce
 
     scale = get_scale(args.scale, args.seed)
-    evaluation_config(scale)  # fails early on a scale without an evaluation preset
+    pipeline.evaluation_config(scale)  # fails early on a scale without an evaluation preset
     pipeline.features(scale, args.device, progress=True)
     results = reproduce(scale, args.out, args.device, progress=True, workers=args.workers)
     print((args.out / "results.md").read_text())
@@ -222,6 +222,7 @@ def reproduce_command(args) -> dict:
 
 
 def link_world_command(args) -> dict:
+    from .pipeline import world_dir
     from .real_world import link_world
 
     scale = get_scale(args.scale, args.seed)

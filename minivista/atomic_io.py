@@ -1,4 +1,6 @@
-"""Atomic writes: every artifact goes to a temporary file in its folder, then is renamed.
+"""Artifacts on disk: atomic writes, and the one key that names a cached artifact by what made it.
+
+Every artifact goes to a temporary file in its folder, then is renamed.
 
 A rename within one file system is atomic, so a reader sees either the old file or the whole new
 one, never half a file, even if the writer is killed in the middle. The file gets the permissions
@@ -7,6 +9,7 @@ an ordinary `open` would give it (0666 less the umask), not mkstemp's private 06
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -78,3 +81,15 @@ def atomic_torch_save(path: str | Path, value) -> Path:
     buffer = io.BytesIO()
     torch.save(value, buffer)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+def cache_key(described, digits: int, sort_keys: bool = True, tensors: dict | None = None) -> str:
+    """`digits` hex digits of the SHA-256 of a JSON description, and of named tensors' bytes where given.
+
+    Every cache (features, runs, evaluators, classifiers, caption embeddings) is named this way, so a
+    changed config, split or weight builds afresh instead of reading a stale file."""
+    digest = hashlib.sha256(json.dumps(described, sort_keys=sort_keys).encode())
+    for name, tensor in sorted((tensors or {}).items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:digits]

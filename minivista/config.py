@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 
 SCALE_ENV = "MINIVISTA_SCALE"
 DEFAULT_SCALE = "small"
@@ -77,25 +76,3 @@ def get_scale(name: str | None = None, seed: int | None = None) -> Scale:
                          f"(argument --scale or environment variable {SCALE_ENV})")
     scale = SCALES[name]
     return scale if seed is None else replace(scale, seed=seed)
-
-
-ARTIFACTS_ENV = "MINIVISTA_ARTIFACTS"
-
-
-def artifact_dir(scale: Scale) -> Path:
-    """Where datasets, renders and checkpoints of a scale are built (ignored by git).
-
-    $MINIVISTA_ARTIFACTS, or artifacts/ at the repository root; one folder per scale and seed.
-    """
-    root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
-    return root / f"{scale.name}-seed{scale.seed}"
-
-
-def world_dir(scale: Scale) -> Path:
-    """The synthetic world's three datasets (content/, style/, transfer/) for a scale."""
-    return artifact_dir(scale) / "world"
-
-
-def video_dir(scale: Scale, dataset: str = "style") -> Path:
-    """Rendered front/left videos of a dataset, one .npz per clip."""
-    return artifact_dir(scale) / "videos" / dataset

@@ -8,7 +8,6 @@ L motion frames pairs with exactly L / 4 video steps; L alternates between short
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -16,14 +15,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Scale, artifact_dir, world_dir
+from .atomic_io import cache_key
 from .data import MotionDataset
 from .dualae import DOWNSAMPLE, PAPER_DUALAE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
 from .metrics import mpjpe
 from .motion import Normalizer, features_to_joints
 from .probes import linear_probe
 from .training import TrainConfig, Trainer, load_checkpoint
-from .video_features import backbone_key, feature_path, frozen_backbone, load_features
 
 
 @dataclass(frozen=True)
@@ -66,9 +64,10 @@ class Stage1Data:
     style: dict[str, list[TrainingClip]]    # split -> paired clips
 
 
-def load_data(scale: Scale, features: dict) -> Stage1Data:
-    """Both sets through `MotionDataset`, the loader that reads real HumanML3D and 100STYLE too."""
-    world = world_dir(scale)
+def load_data(world: Path, features: dict) -> Stage1Data:
+    """Both sets of the `world` folder through `MotionDataset`, the loader that reads real HumanML3D and
+    100STYLE too; the style set's clips paired with their cached video `features` (clip id -> (2, S, D))."""
+    world = Path(world)
     styles = json.loads((world / "world.json").read_text())["styles"]
     normalizer = Normalizer.load(world / "content")  # one feature space for every set
 
@@ -113,40 +112,29 @@ def video_statistics(clips: list[TrainingClip]) -> tuple[np.ndarray, np.ndarray]
     return steps.mean(axis=1), steps.std(axis=1) + 1e-6
 
 
-def config_tag(config: Stage1Config) -> str:
-    """8 hex digits naming a Stage 1 config (its training seed and device aside)."""
-    described = json.dumps(asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), sort_keys=True)
-    return hashlib.sha256(described.encode()).hexdigest()[:8]
+def run_name(config: Stage1Config, name: str = "dualae") -> str:
+    """A run's folder name: `name` and 8 hex digits of its config (training seed and device aside),
+    so that a changed config trains afresh."""
+    return f"{name}-{cache_key(asdict(replace(config, train=replace(config.train, seed=0, device='cpu'))), 8)}"
 
 
-def run_dir(scale: Scale, name: str = "dualae", config: Stage1Config | None = None) -> Path:
-    """A run's folder; named by its config, so that a changed config trains afresh."""
-    return artifact_dir(scale) / "runs" / f"{name}-{config_tag(config or STAGE1_PRESETS[scale.name])}"
+def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbone_key: str, seed: int = 0,
+                 device: str = "cpu", progress: bool = False) -> Trainer:
+    """Train (or resume, or load a finished) DualAE on `data` into the folder `out`; returns the trainer.
 
-
-def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Path | None = None, device: str = "cpu",
-                 progress: bool = False, data: Stage1Data | None = None):
-    """Train (or resume, or load a finished) DualAE. Returns (trainer, data).
-
-    `data` (from an earlier call) saves reloading the sets when several variants are trained.
-    """
-    config = config or STAGE1_PRESETS[scale.name]
-    config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
-    backbone, report = frozen_backbone(scale, device)
-    key = backbone_key(backbone, scale)
-    if data is None:
-        data = load_data(scale, load_features(feature_path(scale, key), key))
-    dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=backbone.config.width)
+    `backbone_key` names the frozen features the data holds (recorded in the checkpoint)."""
+    config = replace(config, train=replace(config.train, device=device, seed=seed))
+    video_dim = data.style["train"][0].video.shape[-1]
+    dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=video_dim)
     torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std, *video_statistics(data.style["train"]))
     discriminator = Discriminator(dualae_config)
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
-    out = Path(out) if out else run_dir(scale, config=config)
-    trainer = Trainer(model, config.train, out / "checkpoint.pt",
+    trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt",
                       run_config={"stage1": json.loads(json.dumps(asdict(replace(config, train=None)))),
-                                  "backbone_key": key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},
+                                  "backbone_key": backbone_key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},
                       extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
-    rng = np.random.default_rng([scale.seed, trainer.step])
+    rng = np.random.default_rng([seed, trainer.step])
     motion_only = data.content["train"] + data.style["train"]
 
     def long_enough(clips, frames):
@@ -171,7 +159,7 @@ def train_dualae(scale: Scale, config: Stage1Config | None = None, out: str | Pa
             d_optimizer.step()
 
     trainer.fit(step, progress=progress, description="DualAE", after_step=train_critic)
-    return trainer, data
+    return trainer
 
 
 def load_dualae(path: str | Path) -> DualAE:

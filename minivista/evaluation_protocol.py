@@ -19,18 +19,18 @@ half-width of its 95% interval. The evaluators report their own accuracy on held
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from .config import Scale, artifact_dir, world_dir
 from .data import seeded_subset, transfer_pairs
 from .evaluators import (EvaluatorConfig, classify_styles, embed_motions, load_evaluator, save_evaluator,
                          train_style_evaluator, train_text_motion, version_key)
 from .guidance import Guidance
 from .metrics import (diversity, fid, foot_skating_ratio, mean_interval, mm_distance, mpjpe, precision_at_ranks, r_precision,
                       retrieval_ranks, style_recognition)
-from .sampling import StyleReference, features_to_motion, generate_features, style_set_features
+from .sampling import StyleReference, features_to_motion, generate_features
 from .tokens import TokenData
 from .text import TextEncoder
 from .training import resolve_precision
@@ -55,14 +55,6 @@ EVALUATION_PRESETS = {
 }
 
 
-def evaluation_config(scale: Scale) -> EvaluationConfig:
-    """The scale's evaluation preset; the real-data scale has none (its transfer has no paired truth)."""
-    if scale.name not in EVALUATION_PRESETS:
-        raise ValueError(f"evaluation reads the synthetic world's paired transfer set and has presets for "
-                         f"{sorted(EVALUATION_PRESETS)}, not {scale.name!r}")
-    return EVALUATION_PRESETS[scale.name]
-
-
 @dataclass
 class Evaluators:
     text_motion: object
@@ -74,19 +66,19 @@ class Evaluators:
 # The evaluators, trained once on ground truth
 # ---------------------------------------------------------------------------------------------
 
-def evaluators_for(scale: Scale, data: TokenData, config: EvaluatorConfig, device: str = "cpu") -> Evaluators:
-    """Train (or load the cached) evaluators; report their own held-out accuracy."""
+def evaluators_for(data: TokenData, config: EvaluatorConfig, folder: Path, seed: int = 0, device: str = "cpu") -> Evaluators:
+    """Train (or load from `folder`) the evaluators on the ground truth of `data`; report their own held-out accuracy."""
     config = EvaluatorConfig(**{**asdict(config), "text_dim": data.content["train"][0].text.shape[1],
                                 "num_styles": len(data.styles)})
-    folder = artifact_dir(scale) / "evaluators"
+    folder = Path(folder)
     content, style = data.content, data.style
-    text_path = folder / f"text_motion-{version_key('text_motion', config, [c.id for c in content['train']], scale.seed)}.pt"
-    style_path = folder / f"style-{version_key('style', config, [c.id for c in style['train']], scale.seed)}.pt"
+    text_path = folder / f"text_motion-{version_key('text_motion', config, [c.id for c in content['train']], seed)}.pt"
+    style_path = folder / f"style-{version_key('style', config, [c.id for c in style['train']], seed)}.pt"
     if text_path.exists():
         text_motion, text_report = load_evaluator(text_path, "text_motion")
     else:
         text_motion = train_text_motion([c.motion for c in content["train"]], [c.text for c in content["train"]], config,
-                                        scale.seed, device)
+                                        seed, device)
         test = content["test"]
         text_embedding = text_motion.embed_text(torch.from_numpy(np.stack([c.text[0] for c in test])).to(device)).cpu().numpy()
         motion_embedding = embed_motions(text_motion, [c.motion for c in test], device=device)
@@ -97,7 +89,7 @@ def evaluators_for(scale: Scale, data: TokenData, config: EvaluatorConfig, devic
         style_model, style_report = load_evaluator(style_path, "style")
     else:
         style_model = train_style_evaluator([c.motion for c in style["train"]], [c.style for c in style["train"]], config,
-                                            scale.seed, device)
+                                            seed, device)
         predicted = classify_styles(style_model, [c.motion for c in style["test"]], device=device)
         sra = style_recognition(predicted, np.array([c.style for c in style["test"]]), data.styles)
         style_report = {"ground_truth_sra": sra["top1"], "per_style": sra["per_style"], "clips": len(style["test"])}
@@ -124,8 +116,9 @@ def clip_frames(length: int) -> int:
     return min(length // 4 * 4, 196)
 
 
-def settings_for(scale: Scale, data: TokenData, config: EvaluationConfig) -> dict[str, Setting]:
-    features = style_set_features(scale)
+def settings_for(data: TokenData, config: EvaluationConfig, features: dict, transfer_set: Path, seed: int = 0) -> dict[str, Setting]:
+    """The four settings' prompts, references (from the style set's cached video `features`) and truths;
+    the transfer settings read the world's paired transfer set (the folder `transfer_set`)."""
     by_style: dict[int, list] = {}
     for clip in data.style["test"]:
         by_style.setdefault(clip.style, []).append(clip)
@@ -137,23 +130,23 @@ def settings_for(scale: Scale, data: TokenData, config: EvaluationConfig) -> dic
 
     # Seeded samples of the held-out splits: every style (and action) can be drawn, not just the
     # ones that happen to come first in the split's order.
-    styled_clips = seeded_subset(data.style["test"], config.styled_count, scale.seed)
+    styled_clips = seeded_subset(data.style["test"], config.styled_count, seed)
     styled = Setting([c.captions[0] for c in styled_clips], [reference(c.style, c.id, k) for k, c in enumerate(styled_clips)],
                      [clip_frames(len(c.motion)) for c in styled_clips], np.array([c.style for c in styled_clips]),
                      [c.motion for c in data.style["test"]], None, [c.motion for c in styled_clips])
     # The transfer set is never trained on. Its test sources are the transfer setting; its val
     # sources (every fifth, data_synth/world.py) are transfer_val, where an operating point is chosen.
     def transfer_setting(split):
-        transfer_set, pairs = transfer_pairs(world_dir(scale) / "transfer", split, tuple(data.styles))
+        transfer, pairs = transfer_pairs(transfer_set, split, tuple(data.styles))
         pairs = [p for p in pairs if data.styles.index(p[1].style) in by_style]
-        pairs = seeded_subset(pairs, config.transfer_count, scale.seed)  # the list is ordered source by source
+        pairs = seeded_subset(pairs, config.transfer_count, seed)  # the list is ordered source by source
         truths = [data.normalizer.normalize(truth.features).astype(np.float32) for _, truth in pairs]
         return Setting([source.captions[0].text for source, _ in pairs],
                        [reference(data.styles.index(truth.style), None, k) for k, (_, truth) in enumerate(pairs)],
                        [clip_frames(len(truth.features)) for _, truth in pairs],
                        np.array([data.styles.index(truth.style) for _, truth in pairs]),
-                       truths, [transfer_set.joints(truth.id) for _, truth in pairs], truths)
-    base_clips = seeded_subset(data.content["test"], config.base_count, scale.seed)
+                       truths, [transfer.joints(truth.id) for _, truth in pairs], truths)
+    base_clips = seeded_subset(data.content["test"], config.base_count, seed)
     base = Setting([c.captions[0] for c in base_clips], [None] * len(base_clips), [clip_frames(len(c.motion)) for c in base_clips],
                    None, [c.motion for c in data.content["test"]], None, [c.motion for c in base_clips])
     return {"styled": styled, "transfer": transfer_setting("test"), "base": base, "transfer_val": transfer_setting("val")}

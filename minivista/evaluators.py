@@ -15,8 +15,6 @@ training data, so every evaluation of every model reads the same frozen networks
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -25,7 +23,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
-from .atomic_io import atomic_torch_save
+from .atomic_io import atomic_torch_save, cache_key
 from .training import fit_classifier, load_checkpoint
 
 EVALUATOR_VERSION = 2  # bump when the architecture or training changes: cached evaluators are retrained
@@ -122,8 +120,7 @@ def pad(motions: list[np.ndarray], device="cpu"):
 
 
 def version_key(kind: str, config: EvaluatorConfig, ids: list[str], seed: int) -> str:
-    described = json.dumps([EVALUATOR_VERSION, kind, asdict(config), sorted(ids), seed])
-    return hashlib.sha256(described.encode()).hexdigest()[:12]
+    return cache_key([EVALUATOR_VERSION, kind, asdict(config), sorted(ids), seed], 12, sort_keys=False)
 
 
 def train_text_motion(motions: list[np.ndarray], texts: list[np.ndarray], config: EvaluatorConfig, seed: int = 0,

@@ -18,10 +18,10 @@ Both with no style and with style references of every style, at a given guidance
 from __future__ import annotations
 
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 
-from .config import Scale, artifact_dir
 from .evaluation_protocol import Setting, clip_frames, sample_motions
 from .evaluators import (EvaluatorConfig, classify_styles, load_evaluator, save_evaluator, train_style_evaluator, version_key)
 from .guidance import Guidance
@@ -58,15 +58,15 @@ def single_action_clips(data, split: str) -> list:
     return [clip for clip in data.content[split] if clip.meta.get("mode") == "single" and clip.meta.get("action") in OWN_WORDS]
 
 
-def action_classifier(scale: Scale, data, config: EvaluatorConfig, device: str = "cpu"):
+def action_classifier(data, config: EvaluatorConfig, folder: Path, seed: int = 0, device: str = "cpu"):
     """A GRU classifier of the 19 single actions, trained once on the content set's train split and
-    cached; (model, report) with its top-1 accuracy on the test split's ground truth."""
+    cached in `folder`; (model, report) with its top-1 accuracy on the test split's ground truth."""
     train, test = single_action_clips(data, "train"), single_action_clips(data, "test")
     config = replace(config, num_styles=len(ACTIONS))  # the style evaluator's network, one class per action
-    path = artifact_dir(scale) / "evaluators" / f"action-{version_key('action', config, [c.id for c in train], scale.seed)}.pt"
+    path = Path(folder) / f"action-{version_key('action', config, [c.id for c in train], seed)}.pt"
     if path.exists():
         return load_evaluator(path, "style")
-    model = train_style_evaluator([c.motion for c in train], [ACTIONS.index(c.meta["action"]) for c in train], config, scale.seed,
+    model = train_style_evaluator([c.motion for c in train], [ACTIONS.index(c.meta["action"]) for c in train], config, seed,
                                   device)
     predicted = classify_styles(model, [c.motion for c in test], device=device)
     truth = np.array([ACTIONS.index(c.meta["action"]) for c in test])
@@ -92,20 +92,21 @@ def prompts(data, per_action: int = 2) -> dict:
     return out
 
 
-def check(model, scale: Scale, data, classifier, text_encoder, evaluation, guidance: Guidance, seeds: tuple = (0, 1),
-          styled: bool = False) -> dict:
-    """rate(own words), rate(grammar) and their ratio per seed and as mean ± Student's t half-width;
-    with `styled`, each prompt gets a reference of a style (every style in turn)."""
+def check(model, data, classifier, text_encoder, evaluation, guidance: Guidance, world: Path, features: dict, seed: int = 0,
+          seeds: tuple = (0, 1), styled: bool = False) -> dict:
+    """rate(own words), rate(grammar) and their ratio per sampling seed (offsets of `seed`) and as mean ±
+    Student's t half-width; with `styled`, each prompt gets a reference of a style (every style in turn,
+    from the `world` folder's style set and its cached video `features`)."""
     pairs = prompts(data)
     styles = [s for s in data.styles if s != "neutral"]
     per_seed = {"own": [], "grammar": [], "ratio": []}
     per_action = {kind: {action: [] for action in ACTIONS} for kind in pairs}
-    for seed in seeds:
+    for replication in seeds:
         rates = {}
         for kind, items in pairs.items():
-            references = [style_by_name(styles[k % len(styles)], scale, index=k) if styled else None for k in range(len(items))]
+            references = [style_by_name(styles[k % len(styles)], world, features, index=k) if styled else None for k in range(len(items))]
             setting = Setting([text for text, _, _ in items], references, [frames for _, _, frames in items], None, [], None, [])
-            generated = sample_motions(model, setting, guidance, text_encoder, evaluation, scale.seed + 1000 * seed)
+            generated = sample_motions(model, setting, guidance, text_encoder, evaluation, seed + 1000 * replication)
             predicted = classify_styles(classifier, [g.numpy() for g in generated])
             hits = predicted == np.array([ACTIONS.index(action) for _, action, _ in items])
             rates[kind] = float(hits.mean())

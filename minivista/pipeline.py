@@ -1,32 +1,112 @@
 """The build order: each artifact is loaded where it is already built, and built from the ones above it where not.
 
-    world       the synthetic world (data_synth), or real data linked by `link-world`   world_dir(scale)
-    renders     both views of every style-set clip (render.py)                          video_dir(scale)
-    backbone    the frozen ViViT: self-supervised, or random where that probes better (video_features.py)
-    features    the backbone's features of every style clip, cached
-    dualae      Stage 1, the Dual-channel Autoencoder (dualae_training.py)
-    vista       Stage 2 (vista_training.py), on the DualAE's tokens (tokens.py)
+    step        folder (under artifact_dir(scale))   made by
+    world       world/                               data_synth, or real data linked by `link-world` (real_world.py)
+    renders     videos/style/                        render.py: both views of every style-set clip
+    backbone    vivit/                               video_features.py: the frozen ViViT
+    features    features/KEY/                        video_features.py: its features of every style clip
+    dualae      runs/dualae-TAG/                     dualae_training.py: Stage 1
+    tokens      text/                                tokens.py: both sets as the DualAE's tokens, captions embedded
+    classifier  classifiers/                         vista_training.py: Stage 2's training-only style classifier
+    vista       runs/vista-TAG/                      vista_training.py: Stage 2
+    evaluators  evaluators/                          evaluation_protocol.py: the frozen scorers
 
 Each step calls the one above it first, so asking for any artifact builds whatever it needs and
-nothing more, and a second call only loads. The commands and benchmarks ask here. The
-evaluators, and the tokens they and the reproduction's runs share, are made by reproduce.py
-(`prepared_data`, `process_evaluators`), which keeps them once per worker process.
+nothing more, and a second call only loads. This is the only module that maps a scale to folders
+and to presets: the modules it calls train the model they are given on the data they are given,
+and the commands, benchmarks and notebooks ask here. KEY and TAG are `atomic_io.cache_key`s of what
+made the artifact, so a changed config or weight builds afresh.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 from pathlib import Path
 
-from .config import Scale, video_dir
+from .config import Scale
+from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
+from .evaluation_protocol import EVALUATION_PRESETS, EvaluationConfig, Evaluators, evaluators_for, settings_for
+from .motion import Normalizer
+from .own_words import action_classifier as own_words_action_classifier
 from .real_world import prepare_world
 from .render import render_dataset
-from .dualae_training import run_dir as stage1_run_dir
-from .vista_training import Stage2Config, stage1_model, train_vista
-from .video_features import backbone_key, compute_features, feature_path, frozen_backbone
+from .sampling import StyleReference, style_by_name
+from .text import make_text_encoder
+from .tokens import TokenData, prepare_data
+from .training import load_checkpoint
+from .video_features import compute_features, feature_path, frozen_backbone, load_features
+from .vista_training import STAGE2_PRESETS, Stage2Config, load_vista, run_name as vista_run_name, style_classifier, train_vista
 
+# ---------------------------------------------------------------------------------------------
+# Folders and presets of a scale
+# ---------------------------------------------------------------------------------------------
+
+ARTIFACTS_ENV = "MINIVISTA_ARTIFACTS"
+
+
+def artifact_dir(scale: Scale) -> Path:
+    """Where datasets, renders and checkpoints of a scale are built (ignored by git).
+
+    $MINIVISTA_ARTIFACTS, or artifacts/ at the repository root; one folder per scale and seed.
+    """
+    root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
+    return root / f"{scale.name}-seed{scale.seed}"
+
+
+def world_dir(scale: Scale) -> Path:
+    """The world's three datasets (content/, style/, transfer/) for a scale."""
+    return artifact_dir(scale) / "world"
+
+
+def video_dir(scale: Scale, dataset: str = "style") -> Path:
+    """Rendered front/left videos of a dataset, one .npz per clip."""
+    return artifact_dir(scale) / "videos" / dataset
+
+
+def stage1_config(scale: Scale) -> Stage1Config:
+    return STAGE1_PRESETS[scale.name]
+
+
+def stage2_config(scale: Scale) -> Stage2Config:
+    return STAGE2_PRESETS[scale.name]
+
+
+def evaluation_config(scale: Scale) -> EvaluationConfig:
+    """The scale's evaluation preset; the real-data scale has none (its transfer has no paired truth)."""
+    if scale.name not in EVALUATION_PRESETS:
+        raise ValueError(f"evaluation reads the synthetic world's paired transfer set and has presets for "
+                         f"{sorted(EVALUATION_PRESETS)}, not {scale.name!r}")
+    return EVALUATION_PRESETS[scale.name]
+
+
+# Steps of every ablation run of reproduce.py and of its reference after the content-first steps:
+# 300 full steps (about 6 min on one thread) keep the whole reproduction within 90 minutes on two cores.
+ABLATION_STEPS = {"ci": 20, "small": 300}
+
+
+def ablation_steps(scale: Scale) -> int:
+    if scale.name not in ABLATION_STEPS:
+        raise ValueError(f"the reproduction's ablations have step budgets for {sorted(ABLATION_STEPS)}, not {scale.name!r}")
+    return ABLATION_STEPS[scale.name]
+
+
+def dualae_run_dir(scale: Scale, name: str = "dualae", config: Stage1Config | None = None) -> Path:
+    return artifact_dir(scale) / "runs" / dualae_run_name(config or stage1_config(scale), name)
+
+
+def vista_run_dir(scale: Scale, name: str = "vista", config: Stage2Config | None = None, stage1: Path | None = None) -> Path:
+    """A Stage 2 run's folder, named by its config and the Stage 1 checkpoint it reads (default: the scale's)."""
+    stage1 = stage1 or dualae_run_dir(scale) / "checkpoint.pt"
+    return artifact_dir(scale) / "runs" / vista_run_name(config or stage2_config(scale), stage1, name)
+
+
+# ---------------------------------------------------------------------------------------------
+# The build order
+# ---------------------------------------------------------------------------------------------
 
 def world(scale: Scale) -> Path:
-    return prepare_world(scale)
+    return prepare_world(world_dir(scale), scale)
 
 
 def renders(scale: Scale, progress: bool = False) -> dict:
@@ -35,29 +115,130 @@ def renders(scale: Scale, progress: bool = False) -> dict:
 
 
 def backbone(scale: Scale, device: str = "cpu", progress: bool = False):
-    """(the frozen ViViT, its report: which candidate was kept and why)."""
+    """(the frozen ViViT, its report: which candidate was kept and why, and each candidate's feature key)."""
     renders(scale, progress)
-    return frozen_backbone(scale, device, progress=progress)
+    return frozen_backbone(artifact_dir(scale) / "vivit", world_dir(scale) / "style", video_dir(scale),
+                           artifact_dir(scale) / "features", scale.video, scale.render, scale.seed, device, progress)
 
 
-def features(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[Path, dict]:
-    """The cached features of the style set under the frozen backbone: (their file, the backbone's report)."""
+def features(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[Path, str, dict]:
+    """The style set's features under the frozen backbone, cached: (their file, its key, the backbone's report)."""
     model, report = backbone(scale, device, progress)
-    key = backbone_key(model, scale)
-    if not feature_path(scale, key).exists():
-        compute_features(model, scale, key, "style", device, progress=progress)
-    return feature_path(scale, key), report
+    key = report["keys"][report["choice"]]
+    path = feature_path(artifact_dir(scale) / "features", key)
+    if not path.exists():
+        compute_features(model, world_dir(scale) / "style", video_dir(scale), path, key, scale.video.feature_batch,
+                         device, progress)
+    return path, key, report
+
+
+def style_set_features(scale: Scale, device: str = "cpu", progress: bool = False) -> dict:
+    """Clip id -> (2, S, D) features of the style set: built where missing, then loaded once per process
+    (sampling asks for one reference at a time)."""
+    return _style_set_features(scale, artifact_dir(scale), device, progress)
+
+
+@functools.lru_cache(maxsize=4)
+def _style_set_features(scale: Scale, folder: Path, device: str, progress: bool) -> dict:
+    # `folder` is in the key: another $MINIVISTA_ARTIFACTS is another cache. A feature file is named
+    # by its backbone's weights, so what one holds never changes.
+    path, key, _ = features(scale, device, progress)
+    return load_features(path, key)
+
+
+def dualae_data(scale: Scale, device: str = "cpu", progress: bool = False) -> Stage1Data:
+    return load_data(world_dir(scale), style_set_features(scale, device, progress))
+
+
+def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "dualae", device: str = "cpu",
+               progress: bool = False, data: Stage1Data | None = None, out: Path | None = None):
+    """Stage 1 trained (or resumed, or loaded when finished) into its run folder (or `out`): (trainer, data).
+    `data` (from an earlier call) saves reloading the sets when several variants are trained."""
+    config = config or stage1_config(scale)
+    _, key, _ = features(scale, device, progress)
+    data = data or dualae_data(scale, device, progress)
+    trainer = train_dualae(config, data, out or dualae_run_dir(scale, name, config), key, scale.seed, device, progress)
+    return trainer, data
 
 
 def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
-    """(the trained DualAE, the video features it reads); the scale's default run is trained if missing."""
-    features(scale, device, progress)
-    return stage1_model(scale, device, progress, checkpoint or stage1_run_dir(scale) / "checkpoint.pt")
+    """(the trained DualAE, the style set's features it reads); the scale's default run is trained if missing."""
+    default = dualae_run_dir(scale) / "checkpoint.pt"
+    checkpoint = Path(checkpoint or default)
+    state = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    if state is None or state["step"] < state["run_config"]["train"]["steps"]:
+        if checkpoint != default:
+            raise FileNotFoundError(f"Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
+                                    "(pipeline.dualae_run with its config and name)")
+        dualae_run(scale, device=device, progress=progress)
+    return load_dualae(checkpoint), style_set_features(scale, device, progress)
 
 
-def vista(scale: Scale, device: str = "cpu", progress: bool = False, config: Stage2Config | None = None, out: Path | None = None):
-    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report) of vista_training.train_vista,
-    which loads the DualAE itself (training it first if missing): only the features are made here."""
-    features(scale, device, progress)
-    return train_vista(scale, config, out=out, device=device, progress=progress)
+def text_encoder(scale: Scale, config: Stage2Config | None = None):
+    return make_text_encoder((config or stage2_config(scale)).text_encoder)
 
+
+def tokens(scale: Scale, dualae_model, features: dict, encoder) -> TokenData:
+    """Both sets as the frozen DualAE's tokens, their captions embedded by `encoder` (cached in text/)."""
+    return prepare_data(world_dir(scale), dualae_model, encoder, features, artifact_dir(scale) / "text")
+
+
+def training_classifier(scale: Scale, data: TokenData, config: Stage2Config | None = None, device: str = "cpu"):
+    """Stage 2's training-only style classifier (pass 2's style term) and its held-out accuracy."""
+    return style_classifier(data, (config or stage2_config(scale)).classifier, artifact_dir(scale) / "classifiers",
+                            scale.seed, device)
+
+
+def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
+          progress: bool = False, stage1_checkpoint: Path | None = None, data: TokenData | None = None,
+          snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None):
+    """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report). The folder is
+    the config's run folder unless `out` is given; the other arguments are vista_training.train_vista's."""
+    config = config or stage2_config(scale)
+    stage1_checkpoint = Path(stage1_checkpoint or dualae_run_dir(scale) / "checkpoint.pt")
+    dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint)
+    data = data or tokens(scale, dualae_model, clip_features, text_encoder(scale, config))
+    classifier, classifier_accuracy = training_classifier(scale, data, config, device)
+    out = Path(out) if out else vista_run_dir(scale, config=config, stage1=stage1_checkpoint)
+    trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint, scale.seed, device, progress,
+                                  snapshot_every, until, trunk)
+    return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
+
+
+def evaluators(scale: Scale, data: TokenData, config: EvaluationConfig | None = None, device: str = "cpu") -> Evaluators:
+    """The frozen evaluators, trained once on the ground truth of `data` (cached in evaluators/)."""
+    return evaluators_for(data, (config or evaluation_config(scale)).evaluator, artifact_dir(scale) / "evaluators",
+                          scale.seed, device)
+
+
+def action_classifier(scale: Scale, data: TokenData, config: EvaluationConfig | None = None, device: str = "cpu"):
+    """The own-words check's classifier of the 19 single actions (own_words.py), cached in evaluators/."""
+    return own_words_action_classifier(data, (config or evaluation_config(scale)).evaluator, artifact_dir(scale) / "evaluators",
+                                       scale.seed, device)
+
+
+def settings(scale: Scale, data: TokenData, config: EvaluationConfig | None = None) -> dict:
+    """The evaluation's settings (styled, transfer, base, transfer_val): prompts, references, truths."""
+    return settings_for(data, config or evaluation_config(scale), style_set_features(scale), world_dir(scale) / "transfer",
+                        scale.seed)
+
+
+# ---------------------------------------------------------------------------------------------
+# What sampling reads
+# ---------------------------------------------------------------------------------------------
+
+def style_reference(name: str, scale: Scale, index: int = 0) -> StyleReference:
+    """The index-th reference clip of a style (held-out clips first), through the cached ViViT features."""
+    return style_by_name(name, world_dir(scale), style_set_features(scale), index)
+
+
+def trained_vista(scale: Scale, checkpoint: Path | None = None, device: str = "cpu"):
+    """(model, text encoder, normaliser, run config) of a trained Stage 2 run (default: the scale's run)."""
+    checkpoint = Path(checkpoint or vista_run_dir(scale) / "checkpoint.pt")
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
+                                f"--scale {scale.name} (or pass --checkpoint)")
+    state = load_checkpoint(checkpoint)
+    model = load_vista(checkpoint, device, state)
+    encoder = make_text_encoder(state["run_config"]["stage2"]["text_encoder"], device=device)
+    return model, encoder, Normalizer.load(world_dir(scale) / "content"), state["run_config"]

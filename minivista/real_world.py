@@ -1,6 +1,6 @@
 """The world every stage reads, synthetic or real: HumanML3D and SMooDi's 100STYLE linked in place.
 
-Stages 1 and 2 read `world_dir(scale)`:
+Stages 1 and 2 read the scale's world folder (`pipeline.world_dir`):
 
     world/content/   HumanML3D's layout (new_joint_vecs/, new_joints/, texts/, split files, Mean/Std)
     world/style/     the same layout, plus meta.jsonl: one {id, style, content_code, split} per clip
@@ -20,7 +20,7 @@ import os
 import shutil
 from pathlib import Path
 
-from .config import Scale, world_dir
+from .config import Scale
 from .data import read_meta
 from .atomic_io import atomic_write_json, atomic_write_text
 
@@ -93,9 +93,9 @@ def link_world(humanml3d: str | Path, style100: str | Path, out: str | Path, sty
     return summary
 
 
-def prepare_world(scale: Scale) -> Path:
-    """The scale's world folder: built when synthetic, checked when real (with what to do if not there)."""
-    world = world_dir(scale)
+def prepare_world(world: Path, scale: Scale) -> Path:
+    """The scale's `world` folder: built when synthetic, checked when real (with what to do if not there)."""
+    world = Path(world)
     if scale.synthetic:
         from data_synth import build_datasets
         build_datasets(world, scale)

@@ -3,9 +3,9 @@
 Runs (each cached in its own run folder, so a second call only evaluates):
     VISTA            the scale's Stage 2 preset on the default DualAE
     content trunk    VISTA's own state at the end of its content-first steps (pass 1 alone), kept
-    ablation: none   the full method for the ablations' budget (ABLATION_STEPS after the trunk)
+    ablation: none   the full method for the ablations' budget (pipeline.ablation_steps after the trunk)
     no cycle         pass 3 off                                } each continues the trunk
-    no schedule      every style block at weight 1             } for ABLATION_STEPS
+    no schedule      every style block at weight 1             } for those steps
     other reference  pass 2's token from another clip of the style }
     mean pooling     a DualAE with mean-only pooling, and Stage 2 on it   } other tokens or another
     early fusion     style through the transformer's adaLN                } model: each trains its
@@ -46,24 +46,20 @@ import numpy as np
 import torch
 
 from .config import Scale
-from .evaluation_protocol import (evaluation_config, evaluators_for, ground_truth_scores, sample_setting, setting_guidance,
-                         settings_for, summarise, table1_row)
+from . import pipeline
+from .evaluation_protocol import ground_truth_scores, sample_setting, setting_guidance, summarise, table1_row
 from .guidance import Guidance
 from .atomic_io import atomic_write_json, atomic_write_text, json_ready
 from .report import NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
 from .schedule import Job, default_workers, run_schedule
-from .dualae_training import STAGE1_PRESETS, Stage1Config, run_dir as stage1_run_dir, train_dualae
-from .vista_training import STAGE2_PRESETS, Stage2Config, load_vista, run_dir, stage1_model, style_classifier, train_vista, trunk_path
-from .text import make_text_encoder
-from .tokens import prepare_data
+from .dualae_training import Stage1Config
+from .pipeline import evaluation_config, stage1_config, stage2_config
+from .vista_training import Stage2Config, load_vista, trunk_path
 
 ABLATIONS = ("no cycle", "mean pooling", "early fusion", "no schedule", "other reference")
 FROM_TRUNK = ("none", "no cycle", "no schedule", "other reference")  # VISTA's model and tokens: they continue its content trunk
 TRUNK = "content trunk"
 TABLE2_STYLE_SCALES = (1.0, 2.0, 3.0, 4.0, 5.0)
-# Steps of every ablation run and of its reference after the content-first steps: 300 full steps
-# (about 6 min on one thread) keep the whole reproduction within 90 minutes on two cores.
-ABLATION_STEPS = {"ci": 20, "small": 300}
 # Where the recommended operating point is looked for (on transfer_val): the paper's 2-way s = 4.5,
 # a gentler 2-way, and 3-way points that trade text guidance for style guidance.
 OPERATING_POINTS = (Guidance("2way", 2.5), Guidance("2way", 4.5), Guidance("3way", 2.0, 3.0), Guidance("3way", 2.0, 5.0),
@@ -83,9 +79,9 @@ def ablation_config(name: str, config: Stage2Config) -> Stage2Config:
 
 
 def mean_pooling_stage1(scale: Scale) -> tuple[Stage1Config, Path]:
-    stage1 = STAGE1_PRESETS[scale.name]
+    stage1 = stage1_config(scale)
     stage1 = replace(stage1, dualae=replace(stage1.dualae, pooling="mean"))
-    return stage1, stage1_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
+    return stage1, pipeline.dualae_run_dir(scale, "dualae-mean-pooling", stage1) / "checkpoint.pt"
 
 
 @dataclass(frozen=True)
@@ -98,16 +94,16 @@ class PlannedRun:
 
 def run_plan(scale: Scale) -> dict[str, PlannedRun]:
     """Every run the tables need, by name."""
-    config = STAGE2_PRESETS[scale.name]
-    short = replace(config, train=replace(config.train, steps=config.content_first_steps + ABLATION_STEPS[scale.name]))
-    default_stage1 = stage1_run_dir(scale) / "checkpoint.pt"
-    vista_folder = run_dir(scale, "vista", config, default_stage1)
+    config = stage2_config(scale)
+    short = replace(config, train=replace(config.train, steps=config.content_first_steps + pipeline.ablation_steps(scale)))
+    default_stage1 = pipeline.dualae_run_dir(scale) / "checkpoint.pt"
+    vista_folder = pipeline.vista_run_dir(scale, "vista", config, default_stage1)
     plan = {"VISTA": PlannedRun(config, vista_folder, default_stage1)}
     for name in ("none",) + ABLATIONS:
         variant = ablation_config(name, short)
         stage1 = mean_pooling_stage1(scale)[1] if name == "mean pooling" else default_stage1
         trunk = trunk_path(vista_folder, config) if name in FROM_TRUNK and config.content_first_steps else None
-        folder = run_dir(scale, "vista-" + name.replace(" ", "-") + ("-from-trunk" if trunk else ""), variant, stage1)
+        folder = pipeline.vista_run_dir(scale, "vista-" + name.replace(" ", "-") + ("-from-trunk" if trunk else ""), variant, stage1)
         plan[name] = PlannedRun(variant, folder, stage1, trunk)
     return plan
 
@@ -115,7 +111,7 @@ def run_plan(scale: Scale) -> dict[str, PlannedRun]:
 def train_run(scale: Scale, name: str, device: str = "cpu", progress: bool = False, until: int | None = None):
     """Train (or load) one run of the plan, from its trunk where it has one; its Trainer."""
     run = run_plan(scale)[name]
-    trainer, _, _ = train_vista(scale, run.config, out=run.folder, device=device, progress=progress, stage1_checkpoint=run.stage1,
+    trainer, _, _ = pipeline.vista(scale, run.config, out=run.folder, device=device, progress=progress, stage1_checkpoint=run.stage1,
                                 data=prepared_data(scale, run.stage1, device), until=until, trunk=run.trunk)
     return trainer
 
@@ -134,13 +130,13 @@ def cached(key: tuple, make: Callable):
 
 
 def process_text_encoder(scale: Scale):
-    return cached(("text encoder", scale.name), lambda: make_text_encoder(STAGE2_PRESETS[scale.name].text_encoder))
+    return cached(("text encoder", scale.name), lambda: pipeline.text_encoder(scale))
 
 
 def prepared_data(scale: Scale, stage1_checkpoint: Path, device: str):
     def make():
-        dualae, features = stage1_model(scale, device, checkpoint=stage1_checkpoint)
-        return prepare_data(scale, dualae, process_text_encoder(scale), features)
+        dualae, features = pipeline.dualae(scale, device, checkpoint=stage1_checkpoint)
+        return pipeline.tokens(scale, dualae, features, process_text_encoder(scale))
     return cached(("data", scale, str(stage1_checkpoint)), make)
 
 
@@ -155,7 +151,7 @@ def classifier_job(scale: Scale, device: str, threads: int) -> dict:
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        _, accuracy = style_classifier(scale, data, STAGE2_PRESETS[scale.name].classifier, device)
+        _, accuracy = pipeline.training_classifier(scale, data, device=device)
     finally:
         torch.set_num_threads(before)
     return {"test_top1": accuracy}
@@ -164,7 +160,7 @@ def classifier_job(scale: Scale, device: str, threads: int) -> dict:
 def mean_pooling_dualae_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
     """The mean-pooling ablation's own DualAE (Stage 1): it needs neither the classifier nor a run."""
     config, checkpoint = mean_pooling_stage1(scale)
-    trainer, _ = train_dualae(scale, config, out=checkpoint.parent, device=device, progress=progress)
+    trainer, _ = pipeline.dualae_run(scale, config, "dualae-mean-pooling", device, progress)
     return {"mean pooling (its DualAE)": round(trainer.seconds, 1)}
 
 
@@ -175,7 +171,7 @@ def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str,
 
 def trunk_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
     """VISTA's run up to the end of its content-first steps, where it keeps its state for the ablations."""
-    trainer = train_run(scale, "VISTA", device, progress, until=STAGE2_PRESETS[scale.name].content_first_steps)
+    trainer = train_run(scale, "VISTA", device, progress, until=stage2_config(scale).content_first_steps)
     return {TRUNK: round(trainer.seconds, 1)}
 
 
@@ -183,13 +179,13 @@ def data_and_settings(scale: Scale, run: str, device: str):
     """A run's DualAE tokens and prompts, and the evaluation settings drawn from them."""
     stage1_checkpoint = run_plan(scale)[run].stage1
     data = prepared_data(scale, stage1_checkpoint, device)
-    return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: settings_for(scale, data, evaluation_config(scale)))
+    return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: pipeline.settings(scale, data))
 
 
 def process_evaluators(scale: Scale, device: str):
     """Trained (or loaded from their cache) on the default DualAE's ground truth."""
     data = prepared_data(scale, run_plan(scale)["VISTA"].stage1, device)
-    return cached(("evaluators", scale), lambda: evaluators_for(scale, data, evaluation_config(scale).evaluator, device))
+    return cached(("evaluators", scale), lambda: pipeline.evaluators(scale, data, device=device))
 
 
 def evaluators_job(scale: Scale, device: str) -> dict:
@@ -303,9 +299,9 @@ def reproduction_jobs(scale: Scale, device: str, progress: bool, classifier_thre
     """Every run (after the classifier; the trunk's continuations after it), the evaluators, the GT
     row, and each sampling unit of the tables, which waits for its run and the evaluators."""
     config = evaluation_config(scale)
-    content_first = STAGE2_PRESETS[scale.name].content_first_steps
+    content_first = stage2_config(scale).content_first_steps
     jobs = {"classifier": Job(classifier_job, (scale, device, classifier_threads), CLASSIFIER_COST),
-            MEAN_POOLING_DUALAE: Job(mean_pooling_dualae_job, (scale, device, progress), STAGE1_PRESETS[scale.name].train.steps / 4),
+            MEAN_POOLING_DUALAE: Job(mean_pooling_dualae_job, (scale, device, progress), stage1_config(scale).train.steps / 4),
             "evaluators": Job(evaluators_job, (scale, device), EVALUATORS_COST),
             "GT": Job(ground_truth_job, (scale, device), SAMPLING_COST, needs=("evaluators",))}
     if content_first:
@@ -332,7 +328,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     workers = workers or default_workers(device)
     threads = max(1, torch.get_num_threads() // workers) if workers > 1 else None
     plan = run_plan(scale)
-    stage1_model(scale, device)  # the default DualAE (trained here if missing), before workers read it
+    pipeline.dualae(scale, device)  # the default DualAE (trained here if missing), before workers read it
     jobs = reproduction_jobs(scale, device, progress and workers == 1,  # one bar at a time
                              classifier_threads=torch.get_num_threads())
 
@@ -367,7 +363,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
         "samples": done["GT"]["samples"], "replications": {"table1": config.replications, "sweeps": config.sweep_replications},
         "steps": {"VISTA": plan["VISTA"].config.train.steps, "content_first": plan["VISTA"].config.content_first_steps,
-                  "ablations_after_content_first": ABLATION_STEPS[scale.name]},
+                  "ablations_after_content_first": pipeline.ablation_steps(scale)},
         "recommended": {"guidance": recommended["guidance"], "chosen_on": "transfer_val (highest joint)",
                         "candidates": recommended["selection"]},
         "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,

@@ -16,18 +16,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Scale, world_dir
 from .data import MAX_FRAMES, MIN_FRAMES, MotionDataset
 from .dualae import DOWNSAMPLE
 from .guidance import Guidance
-from .motion import Normalizer, features_to_joints
+from .motion import features_to_joints
 from .render import load_video
-from .vista_training import load_vista, run_dir
-from .text import TextEncoder, make_text_encoder
-from .training import load_checkpoint
-from .video_features import backbone_key, clip_features, feature_path, frozen_backbone, load_features
+from .text import TextEncoder
+from .video_features import clip_features
 from .vista import VISTA
-from .vivit import PRESETS
+from .vivit import ViViT
 
 
 @dataclass
@@ -59,21 +56,11 @@ def pick_reference(name: str, clips: dict[str, list[str]], index: int = 0) -> st
     return clips[name][index % len(clips[name])]
 
 
-@functools.lru_cache(maxsize=4)
-def style_set_features(scale: Scale) -> dict[str, np.ndarray]:
-    """The frozen ViViT's cached features of the style set, loaded once per process.
-
-    The cache file is named by the backbone's weights, so what a path holds never changes.
-    """
-    backbone, _ = frozen_backbone(scale)
-    key = backbone_key(backbone, scale)
-    return load_features(feature_path(scale, key), key)
-
-
-def style_by_name(name: str, scale: Scale, index: int = 0) -> StyleReference:
-    """The index-th reference clip of a style (held-out clips first), through the cached ViViT features."""
-    clip_id = pick_reference(name, reference_clips(world_dir(scale)), index)
-    return StyleReference(name, clip_id, style_set_features(scale)[clip_id])
+def style_by_name(name: str, world: Path, features: dict, index: int = 0) -> StyleReference:
+    """The index-th reference clip of a style in the `world` folder (held-out clips first), through the
+    style set's cached ViViT `features` (clip id -> (2, S, D))."""
+    clip_id = pick_reference(name, reference_clips(Path(world)), index)
+    return StyleReference(name, clip_id, features[clip_id])
 
 
 def read_style_video(path: str | Path) -> np.ndarray:
@@ -93,16 +80,16 @@ def read_style_video(path: str | Path) -> np.ndarray:
     return frames
 
 
-def style_from_video(path: str | Path, scale: Scale, device: str = "cpu") -> StyleReference:
+def style_from_video(path: str | Path, backbone: ViViT, batch: int = 64, device: str = "cpu") -> StyleReference:
+    """A video file through the frozen `backbone` (`batch` windows per pass)."""
     frames = read_style_video(path)
-    size = PRESETS[scale.video.backbone].image_size
+    size = backbone.config.image_size
     if frames.shape[2:4] != (size, size):
         raise ValueError(f"style video {path} has {frames.shape[2]}x{frames.shape[3]} frames; the frozen ViViT reads "
                          f"{size}x{size}: render it with our renderer or resize it first")
     if frames.dtype != np.uint8:
         raise ValueError(f"style video {path} has dtype {frames.dtype}; expected uint8 RGB frames")
-    backbone, _ = frozen_backbone(scale, device)
-    return StyleReference(Path(path).stem, None, clip_features(backbone, frames, scale.video.feature_batch, device))
+    return StyleReference(Path(path).stem, None, clip_features(backbone, frames, batch, device))
 
 
 def check_request(texts: list[str], frames: list[int]) -> list[int]:
@@ -150,15 +137,3 @@ def generate_joints(model: VISTA, text_encoder: TextEncoder, texts: list[str], r
     """(4L, 22, 3) joints in metres per prompt; a None reference means no style (the null token)."""
     features = generate_features(model, text_encoder, texts, references, frames, guidance, seed, temperature, device)
     return [features_to_motion(f, normalizer) for f in features]
-
-
-def load_trained(scale, checkpoint: Path | None, device: str):
-    """(model, text encoder, normaliser, run config) of a trained Stage 2 run (default: the scale's run)."""
-    checkpoint = Path(checkpoint or run_dir(scale) / "checkpoint.pt")
-    if not checkpoint.exists():
-        raise FileNotFoundError(f"no trained model at {checkpoint}: train one with python -m minivista train "
-                                f"--scale {scale.name} (or pass --checkpoint)")
-    state = load_checkpoint(checkpoint)
-    model = load_vista(checkpoint, device, state)
-    text_encoder = make_text_encoder(state["run_config"]["stage2"]["text_encoder"], device=device)
-    return model, text_encoder, Normalizer.load(world_dir(scale) / "content"), state["run_config"]

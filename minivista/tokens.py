@@ -9,7 +9,6 @@ which positions are real (`valid`, `frames`).
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,10 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Scale, artifact_dir, world_dir
 from .data import MotionDataset
 from .dualae import DOWNSAMPLE
-from .atomic_io import atomic_save_npz
+from .atomic_io import atomic_save_npz, cache_key
 from .motion import Normalizer
 from .text import TextEncoder
 
@@ -51,7 +49,7 @@ def caption_embeddings(encoder: TextEncoder, captions: list[str], cache: Path) -
     """Every distinct caption's embedding, cached on disk under the encoder's name and the caption set."""
     distinct = sorted(set(captions))
     # "alone": each caption encoded by itself (text.py); caches of batched encodings are not reused.
-    key = hashlib.sha256(json.dumps([encoder.name, encoder.dim, "alone", distinct]).encode()).hexdigest()[:16]
+    key = cache_key([encoder.name, encoder.dim, "alone", distinct], 16)
     path = cache / f"{encoder.name}-{key}.npz"
     if path.exists():
         stored = np.load(path)
@@ -62,9 +60,11 @@ def caption_embeddings(encoder: TextEncoder, captions: list[str], cache: Path) -
 
 
 @torch.no_grad()
-def prepare_data(scale: Scale, dualae, text_encoder: TextEncoder, features: dict) -> TokenData:
-    """Both sets as tokens through the frozen DualAE encoders (read by `MotionDataset`, as real data is)."""
-    world = world_dir(scale)
+def prepare_data(world: Path, dualae, text_encoder: TextEncoder, features: dict, text_cache: Path) -> TokenData:
+    """Both sets of the `world` folder as tokens through the frozen DualAE encoders (read by
+    `MotionDataset`, as real data is); the style set's videos from their cached `features`; caption
+    embeddings cached in the folder `text_cache`."""
+    world = Path(world)
     styles = json.loads((world / "world.json").read_text())["styles"]
     normalizer = Normalizer.load(world / "content")
     raw: dict[str, dict[str, list]] = {}
@@ -72,7 +72,7 @@ def prepare_data(scale: Scale, dualae, text_encoder: TextEncoder, features: dict
         raw[dataset] = {split: list(MotionDataset(world / dataset, split, known_styles=tuple(styles)))
                         for split in ("train", "val", "test")}
     captions = [c.text for sets in raw.values() for clips in sets.values() for clip in clips for c in clip.captions]
-    embeddings = caption_embeddings(text_encoder, captions, artifact_dir(scale) / "text")
+    embeddings = caption_embeddings(text_encoder, captions, Path(text_cache))
 
     def latent(motion):
         return dualae.encode_motion(torch.from_numpy(motion)[None])[0].T.numpy()    # (L, C)

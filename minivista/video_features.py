@@ -16,7 +16,6 @@ the backbone is those weights instead; the `b16x2` preset needs them.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -28,22 +27,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Scale, artifact_dir, video_dir, world_dir
+from .config import RenderConfig, VideoConfig
 from .data import read_meta
-from .atomic_io import atomic_save_npz, atomic_torch_save, atomic_write_json
+from .atomic_io import atomic_save_npz, atomic_torch_save, atomic_write_json, cache_key
 from .probes import linear_probe
 from .render import load_video
 from .vivit import PRESETS, ViViT, clip_windows, preprocess
 from .vivit_pretrain import pretrain
 
 
-def backbone_key(backbone: ViViT, scale: Scale) -> str:
+def backbone_key(backbone: ViViT, render: RenderConfig) -> str:
     """16 hex digits naming the backbone's config and weights and the renders it reads."""
-    digest = hashlib.sha256(json.dumps([asdict(backbone.config), asdict(scale.render)], sort_keys=True).encode())
-    for name, tensor in sorted(backbone.state_dict().items()):
-        digest.update(name.encode())
-        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return digest.hexdigest()[:16]
+    return cache_key([asdict(backbone.config), asdict(render)], 16, tensors=backbone.state_dict())
 
 
 @torch.no_grad()
@@ -58,23 +53,23 @@ def clip_features(backbone: ViViT, video: np.ndarray, batch: int = 64, device: s
     return per_view[:, : math.ceil(frames / config.tubelet[0])].numpy()
 
 
-def feature_path(scale: Scale, key: str, dataset: str = "style") -> Path:
-    return artifact_dir(scale) / "features" / key / f"{dataset}.npz"
+def feature_path(features_root: Path, key: str, dataset: str = "style") -> Path:
+    """The cache of one backbone's features of one dataset: a folder per backbone key."""
+    return Path(features_root) / key / f"{dataset}.npz"
 
 
-def compute_features(backbone: ViViT, scale: Scale, key: str, dataset: str = "style", device: str = "cpu",
-                     progress: bool = False) -> dict:
-    """Features of every rendered clip of a dataset, written to one .npz (atomically) and returned."""
-    world = world_dir(scale) / dataset
-    ids = [record["id"] for record in read_meta(world)]
+def compute_features(backbone: ViViT, dataset_dir: Path, videos: Path, path: Path, key: str, batch: int = 64,
+                     device: str = "cpu", progress: bool = False) -> dict:
+    """Features of every rendered clip of a dataset (its meta in `dataset_dir`, its renders in
+    `videos`), written to one .npz at `path` (atomically) under `key`, and returned."""
+    ids = [record["id"] for record in read_meta(dataset_dir)]
     iterator = ids
     if progress:
         from tqdm.auto import tqdm
-        iterator = tqdm(ids, desc=f"ViViT features ({dataset})", unit="clip")
+        iterator = tqdm(ids, desc=f"ViViT features ({Path(dataset_dir).name})", unit="clip")
     backbone = backbone.to(device).eval()
-    features = {clip_id: clip_features(backbone, load_video(video_dir(scale, dataset), clip_id),
-                                       scale.video.feature_batch, device) for clip_id in iterator}
-    atomic_save_npz(feature_path(scale, key, dataset), __key__=np.array(key), **features)
+    features = {clip_id: clip_features(backbone, load_video(videos, clip_id), batch, device) for clip_id in iterator}
+    atomic_save_npz(path, __key__=np.array(key), **features)
     return features
 
 
@@ -96,16 +91,15 @@ def load_features(path: Path, key: str) -> dict:
 FEW_SHOT = 10  # training clips per class in the sensitive probe
 
 
-def style_probes(features: dict, scale: Scale) -> dict:
+def style_probes(features: dict, meta: list[dict], window_steps: int) -> dict:
     """Linear probes of style and of content code on frozen features, two ways:
 
     full      clip-level features (time-mean, both views), the whole training split; these
               saturate near 100% on our renders, so they cannot tell backbones apart;
-    few_shot  the front view's first window only (one ViViT pass), FEW_SHOT training clips per
-              class: how much a single look holds, the probe that separates backbones.
+    few_shot  the front view's first window only (`window_steps` steps, one ViViT pass), FEW_SHOT
+              training clips per class: how much a single look holds, the probe that separates backbones.
+    `meta` is the style set's clip records (data.read_meta).
     """
-    meta = read_meta(world_dir(scale) / "style")
-    window_steps = PRESETS[scale.video.backbone].grid[0]
     describe = {"full": lambda f: f.mean(axis=1).reshape(-1), "few_shot": lambda f: f[0, :window_steps].mean(axis=0)}
     train = [m for m in meta if m["split"] == "train"]
     test = [m for m in meta if m["split"] == "test"]
@@ -130,7 +124,7 @@ def choose_backbone(report: dict) -> dict:
     return {**report, "scores": score, "choice": choice, "margin": score[choice] - min(score.values())}
 
 
-def _load_backbone(path: Path, preset: str) -> ViViT:
+def load_backbone(path: Path, preset: str) -> ViViT:
     backbone = ViViT(PRESETS[preset])
     try:
         backbone.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
@@ -166,49 +160,51 @@ def load_pretrained(path: str | Path, preset: str) -> ViViT:
     return backbone.eval().requires_grad_(False)
 
 
-def frozen_backbone(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple[ViViT, dict]:
-    """The default frozen ViViT of a scale and its report; made (and its features cached) when missing.
+def frozen_backbone(folder: Path, style_set: Path, videos: Path, features_root: Path, video: VideoConfig,
+                    render: RenderConfig, seed: int, device: str = "cpu", progress: bool = False) -> tuple[ViViT, dict]:
+    """The frozen ViViT kept in `folder` and its report; made (and its features cached under
+    `features_root`) when missing, from the style set's records (`style_set`) and renders (`videos`).
 
     With $MINIVISTA_VIVIT_WEIGHTS set, the backbone is those weights (features are computed by
     `python -m minivista features`). Otherwise makes a seeded random backbone and a self-supervised
     one, caches both feature sets, probes style and action on each (`style_probes`), and keeps the
-    better one (`choose_backbone`). Either way the choice is made once and recorded in backbone.json.
+    better one (`choose_backbone`). Either way the choice is made once and recorded in backbone.json,
+    whose "keys" name each candidate's feature cache.
     """
-    folder = artifact_dir(scale) / "vivit"
-    report_path = folder / "backbone.json"
+    report_path = Path(folder) / "backbone.json"
     if report_path.exists():
         report = json.loads(report_path.read_text())
-        return _load_backbone(folder / f"{report['choice']}.pt", scale.video.backbone), report
+        return load_backbone(Path(folder) / f"{report['choice']}.pt", video.backbone), report
     if os.environ.get(PRETRAINED_ENV):
-        backbone = load_pretrained(os.environ[PRETRAINED_ENV], scale.video.backbone)
-        atomic_torch_save(folder / "pretrained.pt", backbone.state_dict())
-        report = {"choice": "pretrained", "source": os.environ[PRETRAINED_ENV], "keys": {"pretrained": backbone_key(backbone, scale)}}
+        backbone = load_pretrained(os.environ[PRETRAINED_ENV], video.backbone)
+        atomic_torch_save(Path(folder) / "pretrained.pt", backbone.state_dict())
+        report = {"choice": "pretrained", "source": os.environ[PRETRAINED_ENV], "keys": {"pretrained": backbone_key(backbone, render)}}
         atomic_write_json(report_path, report)
         return backbone, report
-    if scale.video.backbone != "tiny":
-        raise FileNotFoundError(f"the {scale.video.backbone!r} backbone is not made here (self-supervised pretraining is sized for "
+    if video.backbone != "tiny":
+        raise FileNotFoundError(f"the {video.backbone!r} backbone is not made here (self-supervised pretraining is sized for "
                                 f"'tiny'): set {PRETRAINED_ENV} to its Hugging Face checkpoint file "
                                 "(google/vivit-b-16x2-kinetics400) and rerun")
-    preset = PRESETS[scale.video.backbone]
-    torch.manual_seed(scale.seed)
+    preset = PRESETS[video.backbone]
+    torch.manual_seed(seed)
     candidates = {"random": ViViT(preset).eval().requires_grad_(False)}
     ssl = ViViT(preset)
-    meta = read_meta(world_dir(scale) / "style")
-    train_videos = [load_video(video_dir(scale), m["id"]) for m in meta if m["split"] == "train"]
+    meta = read_meta(style_set)
+    train_videos = [load_video(videos, m["id"]) for m in meta if m["split"] == "train"]
     start = time.perf_counter()
-    history = pretrain(ssl, train_videos, scale.video.ssl_steps, scale.video.ssl_batch, scale.video.ssl_lr,
-                       scale.seed, device, progress)
+    history = pretrain(ssl, train_videos, video.ssl_steps, video.ssl_batch, video.ssl_lr, seed, device, progress)
     ssl_seconds = time.perf_counter() - start
     candidates["ssl"] = ssl.cpu()
-    report = {"seed": scale.seed, "ssl_steps": scale.video.ssl_steps, "ssl_seconds": round(ssl_seconds, 1),
+    report = {"seed": seed, "ssl_steps": video.ssl_steps, "ssl_seconds": round(ssl_seconds, 1),
               "ssl_loss_first": history[0], "ssl_loss_last": float(np.mean(history[-10:])), "ssl_history": history,
               "probes": {}, "keys": {}}
     for name, backbone in candidates.items():
-        key = backbone_key(backbone, scale)
-        atomic_torch_save(folder / f"{name}.pt", backbone.state_dict())
-        features = compute_features(backbone, scale, key, "style", device, progress)
+        key = backbone_key(backbone, render)
+        atomic_torch_save(Path(folder) / f"{name}.pt", backbone.state_dict())
+        features = compute_features(backbone, style_set, videos, feature_path(features_root, key), key, video.feature_batch,
+                                    device, progress)
         report["keys"][name] = key
-        report["probes"][name] = style_probes(features, scale)
+        report["probes"][name] = style_probes(features, meta, preset.grid[0])
     report = choose_backbone(report)
     atomic_write_json(report_path, report)
     return candidates[report["choice"]], report

@@ -1,4 +1,4 @@
-"""Stage 2: its config and presets, run folders, training VISTA on the DualAE's tokens, loading it.
+"""Stage 2: its config and presets, run names, training VISTA on the DualAE's tokens, loading it.
 
 A step is the three cross-batch passes (cross_batch.py) on batches of the two sets' tokens
 (tokens.py); the small and ci presets run pass 1 alone for their first `content_first_steps`.
@@ -8,7 +8,6 @@ The whole state at the end of those steps is kept, so that other runs of the sam
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -16,16 +15,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Scale, artifact_dir
+from .atomic_io import cache_key
 from .cross_batch import TermGuard, other_references, cross_batch_step
 from .diffusion import DiffusionConfig
 from .dualae import DualAE, DualAEConfig
-from .dualae_training import STAGE1_PRESETS, load_dualae, run_dir as stage1_run_dir, train_dualae
 from .style_feature_classifier import (StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier)
-from .text import make_text_encoder
-from .tokens import TokenData, TokenClip, collate, prepare_data
+from .tokens import TokenData, TokenClip, collate
 from .training import TrainConfig, Trainer, kept_state_path, load_checkpoint
-from .video_features import backbone_key, feature_path, frozen_backbone, load_features
 from .vista import VISTA, VISTA_PRESETS, VISTAConfig
 
 
@@ -85,75 +81,50 @@ STAGE2_PRESETS = {
 # Training and loading
 # ---------------------------------------------------------------------------------------------
 
-def config_tag(config: Stage2Config, stage1_checkpoint: Path) -> str:
-    described = json.dumps([asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), str(stage1_checkpoint)],
-                           sort_keys=True)
-    return hashlib.sha256(described.encode()).hexdigest()[:8]
+def run_name(config: Stage2Config, stage1_checkpoint: Path, name: str = "vista") -> str:
+    """A run's folder name: `name` and 8 hex digits of its config (training seed and device aside)
+    and of the Stage 1 checkpoint it reads, so that either changed trains afresh."""
+    described = [asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), str(stage1_checkpoint)]
+    return f"{name}-{cache_key(described, 8)}"
 
 
-def run_dir(scale: Scale, name: str = "vista", config: Stage2Config | None = None, stage1: Path | None = None) -> Path:
-    config = config or STAGE2_PRESETS[scale.name]
-    stage1 = stage1 or stage1_run_dir(scale) / "checkpoint.pt"
-    return artifact_dir(scale) / "runs" / f"{name}-{config_tag(config, stage1)}"
-
-
-def stage1_model(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
-    """The trained DualAE (trained now if missing) and the cached video features it reads."""
-    default = stage1_run_dir(scale) / "checkpoint.pt"
-    checkpoint = Path(checkpoint or default)
-    state = load_checkpoint(checkpoint) if checkpoint.exists() else None
-    if state is None or state["step"] < state["run_config"]["train"]["steps"]:
-        if checkpoint != default:
-            raise FileNotFoundError(f"Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
-                                    "(train_dualae with its config and out folder)")
-        train_dualae(scale, STAGE1_PRESETS[scale.name], device=device, progress=progress)
-    backbone, _ = frozen_backbone(scale, device)
-    key = backbone_key(backbone, scale)
-    return load_dualae(checkpoint), load_features(feature_path(scale, key), key)
-
-
-def style_classifier(scale: Scale, data: TokenData, config: StyleClassifierConfig, device: str = "cpu"):
-    """The training-only classifier, trained once per data and config, and its held-out accuracy."""
-    key = hashlib.sha256(json.dumps([asdict(config), [c.id for c in data.style["train"]], scale.seed]).encode()).hexdigest()[:12]
-    path = artifact_dir(scale) / "classifiers" / f"train-style-{key}.pt"
+def style_classifier(data: TokenData, config: StyleClassifierConfig, folder: Path, seed: int = 0, device: str = "cpu"):
+    """The training-only classifier, trained once per data and config (cached in `folder`), and its
+    held-out accuracy."""
+    key = cache_key([asdict(config), [c.id for c in data.style["train"]], seed], 12, sort_keys=False)
+    path = Path(folder) / f"train-style-{key}.pt"
     config = replace(config, num_styles=len(data.styles))
     if path.exists():
         model = load_style_classifier(path)
     else:
         model = train_style_classifier([c.motion for c in data.style["train"]], [c.style for c in data.style["train"]],
-                                       config, path, scale.seed, device)
+                                       config, path, seed, device)
     test = data.style["test"]
     return model.to(device), accuracy(model.to(device), [c.motion for c in test], [c.style for c in test], device)
 
 
-def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
-                progress: bool = False, stage1_checkpoint: Path | None = None, data: TokenData | None = None,
+def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifier, out: str | Path,
+                stage1_checkpoint: Path, seed: int = 0, device: str = "cpu", progress: bool = False,
                 snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None):
-    """Train (or resume, or load a finished) VISTA. Returns (trainer, data, report).
+    """Train (or resume, or load a finished) VISTA on the frozen `dualae`'s tokens `data` into the folder
+    `out`, with the training-only style `classifier` (of pass 2's style term). Returns (trainer, report).
 
-    snapshot_every > 0 keeps the weights every so many steps (`training.snapshot_path`) for learning
+    `stage1_checkpoint` is recorded as the DualAE's source. snapshot_every > 0 keeps the weights every so many steps (`training.snapshot_path`) for learning
     curves. The whole state at the end of the content-first steps is kept (`trunk_path`), and a run
     given `trunk` (a run of the same model and tokens) starts from it instead of training those
     steps again. `until` stops at that step, checkpointed; a later call resumes."""
-    config = config or STAGE2_PRESETS[scale.name]
-    config = replace(config, train=replace(config.train, device=device, seed=scale.seed))
-    stage1_checkpoint = Path(stage1_checkpoint or stage1_run_dir(scale) / "checkpoint.pt")
-    dualae, features = stage1_model(scale, device, progress, stage1_checkpoint)
-    if data is None:
-        data = prepare_data(scale, dualae, make_text_encoder(config.text_encoder), features)
+    config = replace(config, train=replace(config.train, device=device, seed=seed))
     vista_config = replace(config.vista, token_dim=dualae.config.latent_dim, text_dim=data.content["train"][0].text.shape[1],
                            pooled_dim=2 * dualae.config.latent_dim if dualae.config.pooling == "meanstd" else dualae.config.latent_dim,
                            style_dim=dualae.config.style_token_dim)
     torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std)
-    classifier, classifier_accuracy = style_classifier(scale, data, config.classifier, device)
-    out = Path(out) if out else run_dir(scale, config=config, stage1=stage1_checkpoint)
     run_config = {"stage2": json.loads(json.dumps(asdict(replace(config, train=None)))),
                   "vista": json.loads(json.dumps(asdict(vista_config))), "stage1_checkpoint": str(stage1_checkpoint),
                   "dualae": json.loads(json.dumps(asdict(dualae.config)))}
     if trunk is not None:
         run_config["trunk"] = str(trunk)
-    trainer = Trainer(model, config.train, out / "checkpoint.pt", run_config=run_config, snapshot_every=snapshot_every,
+    trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt", run_config=run_config, snapshot_every=snapshot_every,
                       keep_states_at=(config.content_first_steps,) if config.content_first_steps else ())
     if trunk is not None and trainer.step == 0:
         state = load_checkpoint(trunk)
@@ -172,8 +143,8 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
     def step(index: int, progress_fraction: float) -> dict:
         # Every step draws from generators seeded by (seed, step): a run stopped and resumed, or
         # continued from a trunk, draws what one uninterrupted run draws.
-        rng = np.random.default_rng([scale.seed, index])
-        generator.manual_seed(scale.seed * 1_000_003 + index)
+        rng = np.random.default_rng([seed, index])
+        generator.manual_seed(seed * 1_000_003 + index)
 
         def pick(clips, size):
             return [clips[int(i)] for i in rng.integers(len(clips), size=size)]
@@ -193,8 +164,7 @@ def train_vista(scale: Scale, config: Stage2Config | None = None, out: str | Pat
         return losses
 
     trainer.fit(step, progress=progress, description="VISTA", until=until)
-    report = {"style_classifier_test_top1": classifier_accuracy, "skipped_terms": guard.skipped}
-    return trainer, data, report
+    return trainer, {"skipped_terms": guard.skipped}
 
 
 def trunk_path(run: str | Path, config: Stage2Config) -> Path:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import torch
 
+from minivista import pipeline
 from minivista.config import get_scale
 from minivista.content_style import ground_truth_point, learning_curve, operating_points, token_probes
-from minivista.evaluation_protocol import evaluation_config
 from minivista.guidance import Guidance
 from minivista.atomic_io import atomic_write_json
 from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
@@ -42,7 +42,7 @@ def main() -> None:
     start = time.perf_counter()
     print(f"scale={scale.name} seed={scale.seed} run={args.run} threads={torch.get_num_threads()}", flush=True)
     data, settings = data_and_settings(scale, "VISTA", "cpu")
-    evaluators, text_encoder, config = process_evaluators(scale, "cpu"), process_text_encoder(scale), evaluation_config(scale)
+    evaluators, text_encoder, config = process_evaluators(scale, "cpu"), process_text_encoder(scale), pipeline.evaluation_config(scale)
     model = load_vista(args.run / "checkpoint.pt")
     results = {"run": str(args.run), "seed": scale.seed, "evaluators": evaluators.report}
     results["token_probes"] = token_probes(model, data)

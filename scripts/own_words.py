@@ -16,11 +16,11 @@ from pathlib import Path
 
 import torch
 
+from minivista import pipeline
 from minivista.config import get_scale
-from minivista.evaluation_protocol import evaluation_config
 from minivista.guidance import Guidance
 from minivista.atomic_io import atomic_write_json
-from minivista.own_words import OWN_WORDS, action_classifier, check, nearest_caption_actions, ratio_of_means
+from minivista.own_words import OWN_WORDS, check, nearest_caption_actions, ratio_of_means
 from minivista.atomic_io import json_ready
 from minivista.reproduce import prepared_data, process_text_encoder, run_plan
 from minivista.vista_training import load_vista
@@ -39,8 +39,8 @@ def main(argv=None) -> dict:
     scale = get_scale(args.scale, args.seed)
     run = run_plan(scale)["VISTA"]
     data = prepared_data(scale, run.stage1, args.device)
-    evaluation = evaluation_config(scale)
-    classifier, report = action_classifier(scale, data, evaluation.evaluator, args.device)
+    evaluation = pipeline.evaluation_config(scale)
+    classifier, report = pipeline.action_classifier(scale, data, evaluation, args.device)
     print(f"action classifier: {report}", flush=True)
     model = load_vista(run.folder / "checkpoint.pt", args.device)
     guidances = {"2-way s=4.5": Guidance("2way", 4.5)}
@@ -48,12 +48,14 @@ def main(argv=None) -> dict:
         guidances["recommended"] = Guidance(**json.loads(args.results.read_text())["recommended"]["guidance"])
     text_encoder, seeds = process_text_encoder(scale), tuple(range(args.seeds))
     nearest = nearest_caption_actions(data, text_encoder)
+    world, features = pipeline.world_dir(scale), pipeline.style_set_features(scale)
     print(f"nearest training caption names the prompt's action: {nearest}", flush=True)
     checks = {}
     for name, guidance in guidances.items():
         for styled in (False, True):
             label = f"{name}, {'styled' if styled else 'no style'}"
-            checks[label] = check(model, scale, data, classifier, text_encoder, evaluation, guidance, seeds, styled)
+            checks[label] = check(model, data, classifier, text_encoder, evaluation, guidance, world, features, scale.seed,
+                                   seeds, styled)
             checks[label]["ratio_of_means"] = ratio_of_means(checks[label])
             print(f"{label}: own {checks[label]['own'][0]:.3f}, grammar {checks[label]['grammar'][0]:.3f}, "
                   f"ratio {checks[label]['ratio_of_means']:.2f}", flush=True)

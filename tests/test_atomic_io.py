@@ -1,11 +1,13 @@
-"""atomic_io.py: atomic writes leave no half file and keep the umask's permissions; JSON without NaN."""
+"""atomic_io.py: atomic writes leave no half file and keep the umask's permissions; JSON without NaN; cache keys."""
 
 import os
 
 import numpy as np
 import pytest
 
-from minivista.atomic_io import atomic_write_bytes
+import torch
+
+from minivista.atomic_io import atomic_write_bytes, cache_key
 
 
 def test_atomic_write_leaves_no_half_file(tmp_path, monkeypatch):
@@ -35,3 +37,13 @@ def test_atomic_write_gives_the_file_the_umasks_permissions_not_a_private_tempor
 def test_json_ready_writes_an_unmeasurable_value_as_null():
     from minivista.atomic_io import json_ready
     assert json_ready({"trend": np.float64("nan"), "rows": [np.float32(0.5), float("inf")]}) == {"trend": None, "rows": [0.5, None]}
+
+
+def test_a_cache_key_changes_with_what_it_describes_and_with_the_weights():
+    described = {"steps": 10, "lr": 1e-3}
+    assert cache_key(described, 8) == cache_key({"lr": 1e-3, "steps": 10}, 8)       # sorted keys: order is not content
+    assert cache_key(described, 8) != cache_key({**described, "steps": 11}, 8)
+    assert len(cache_key(described, 12)) == 12 and cache_key(described, 12).startswith(cache_key(described, 8))
+    weights = {"w": torch.zeros(3)}
+    assert cache_key(described, 16, tensors=weights) != cache_key(described, 16)
+    assert cache_key(described, 16, tensors=weights) != cache_key(described, 16, tensors={"w": torch.ones(3)})

@@ -7,14 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from minivista.config import SCALES, get_scale, world_dir
+from minivista.config import SCALES, get_scale
+from minivista import pipeline
+from minivista.pipeline import world_dir
 from minivista.data import MotionDataset, read_meta
 from minivista.dualae import DOWNSAMPLE
-from minivista.real_world import link_world, prepare_world
+from minivista.real_world import link_world
 from minivista.dualae_training import STAGE1_PRESETS
 from minivista.vista_training import STAGE2_PRESETS
 from minivista.text import CLIP_WEIGHTS_ENV, MissingTextEncoder, make_text_encoder
-from minivista.video_features import PRETRAINED_ENV, frozen_backbone
+from minivista.video_features import PRETRAINED_ENV, frozen_backbone as kept_backbone
 from minivista.vivit import PRESETS
 
 
@@ -77,9 +79,9 @@ def test_the_real_data_scale_says_how_to_link_its_world(real_datasets, tmp_path,
     monkeypatch.setenv("MINIVISTA_ARTIFACTS", str(tmp_path / "artifacts"))
     scale = get_scale("paper")
     with pytest.raises(FileNotFoundError, match="link-world"):
-        prepare_world(scale)
+        pipeline.world(scale)
     link_world(*real_datasets, world_dir(scale))
-    assert prepare_world(scale) == world_dir(scale)
+    assert pipeline.world(scale) == world_dir(scale)
     from data_synth import build_datasets
     with pytest.raises(ValueError, match="real datasets"):
         build_datasets(tmp_path / "synthetic", scale)
@@ -115,6 +117,12 @@ def hf_tiny_vivit(transformers):
     return transformers.VivitModel(config, add_pooling_layer=False).eval()
 
 
+def frozen_backbone(scale, folder):
+    """The backbone kept in `folder`: weights from $MINIVISTA_VIVIT_WEIGHTS need no world or renders."""
+    return kept_backbone(folder / "vivit", folder / "world" / "style", folder / "videos", folder / "features", scale.video,
+                         scale.render, scale.seed)
+
+
 def test_pretrained_weights_become_the_frozen_backbone_once(tmp_path, monkeypatch):
     transformers = pytest.importorskip("transformers", reason="transformers is a test extra: pip install -e '.[test]'")
     reference = hf_tiny_vivit(transformers)
@@ -123,14 +131,14 @@ def test_pretrained_weights_become_the_frozen_backbone_once(tmp_path, monkeypatc
     monkeypatch.setenv("MINIVISTA_ARTIFACTS", str(tmp_path / "artifacts"))
     monkeypatch.setenv(PRETRAINED_ENV, str(weights))
     scale = get_scale("ci")
-    backbone, report = frozen_backbone(scale)
+    backbone, report = frozen_backbone(scale, tmp_path)
     assert report["choice"] == "pretrained" and report["source"] == str(weights)
     pixels = torch.rand(1, 16, 3, 64, 64) * 2 - 1
     with torch.no_grad():
         expected = reference(pixel_values=pixels).last_hidden_state
         assert (backbone(pixels) - expected).abs().max() < 1e-5
         monkeypatch.delenv(PRETRAINED_ENV)  # made once: later calls read backbone.json and the saved copy
-        again, again_report = frozen_backbone(scale)
+        again, again_report = frozen_backbone(scale, tmp_path)
         assert again_report == json.loads(json.dumps(report)) and torch.equal(again(pixels), backbone(pixels))
     assert not any(p.requires_grad for p in again.parameters())
 
@@ -140,10 +148,10 @@ def test_the_paper_backbone_needs_its_weights(tmp_path, monkeypatch):
     monkeypatch.delenv(PRETRAINED_ENV, raising=False)
     scale = get_scale("ci")
     with pytest.raises(FileNotFoundError, match=PRETRAINED_ENV):
-        frozen_backbone(replace(scale, video=replace(scale.video, backbone="b16x2")))
+        frozen_backbone(replace(scale, video=replace(scale.video, backbone="b16x2")), tmp_path)
     monkeypatch.setenv(PRETRAINED_ENV, str(tmp_path / "missing.bin"))
     with pytest.raises(FileNotFoundError, match="no such file"):
-        frozen_backbone(scale)
+        frozen_backbone(scale, tmp_path)
 
 
 def test_link_world_command(real_datasets, tmp_path, monkeypatch):

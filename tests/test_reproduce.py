@@ -85,8 +85,9 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.dualae_training import STAGE1_PRESETS, train_dualae
-    from minivista.vista_training import STAGE2_PRESETS, train_vista
+    from minivista.dualae_training import STAGE1_PRESETS
+    from minivista import pipeline
+    from minivista.vista_training import STAGE2_PRESETS
     main(["features", "--scale", "ci"])  # the world, its renders and features, when run alone
     scale = get_scale("ci")
     stage1, stage2 = STAGE1_PRESETS["ci"], STAGE2_PRESETS["ci"]
@@ -95,9 +96,9 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
     weights = {"stage1": [], "stage2": []}
     for state in (1, 2):
         torch.manual_seed(state)  # stands for whatever else this process drew before
-        weights["stage1"].append(train_dualae(scale, stage1, out=tmp_path / f"dualae-{state}")[0].model.state_dict())
+        weights["stage1"].append(pipeline.dualae_run(scale, stage1, out=tmp_path / f"dualae-{state}")[0].model.state_dict())
         torch.manual_seed(state)
-        weights["stage2"].append(train_vista(scale, stage2, out=tmp_path / f"vista-{state}")[0].model.state_dict())
+        weights["stage2"].append(pipeline.vista(scale, stage2, out=tmp_path / f"vista-{state}")[0].model.state_dict())
     for stage, (first, second) in weights.items():
         assert all(torch.equal(first[name], second[name]) for name in first), stage
 
@@ -107,12 +108,13 @@ def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifac
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.vista_training import STAGE2_PRESETS, train_vista
+    from minivista import pipeline
+    from minivista.vista_training import STAGE2_PRESETS
     main(["features", "--scale", "ci"])
     config = STAGE2_PRESETS["ci"]
     config = replace(config, content_first_steps=3, style_reference="other", cycle_probability=1.0,
                      train=replace(config.train, steps=5))
-    trainer, _, report = train_vista(get_scale("ci"), config, out=tmp_path / "content-first")
+    trainer, _, report = pipeline.vista(get_scale("ci"), config, out=tmp_path / "content-first")
     assert [("style/diffusion" in h, "cycle/recovery" in h) for h in trainer.history] == [(False, False)] * 3 + [(True, True)] * 2
     assert all("content/diffusion" in h for h in trainer.history) and report["skipped_terms"] == 0
 
@@ -124,34 +126,35 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.vista_training import STAGE2_PRESETS, train_vista, trunk_path
+    from minivista import pipeline
+    from minivista.vista_training import STAGE2_PRESETS, trunk_path
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
     config = STAGE2_PRESETS["ci"]
     config = replace(config, content_first_steps=2, cycle_probability=1.0, train=replace(config.train, steps=4))
-    straight = train_vista(scale, config, out=tmp_path / "straight")[0]
-    stopped = train_vista(scale, config, out=tmp_path / "stopped", until=2)[0]
+    straight = pipeline.vista(scale, config, out=tmp_path / "straight")[0]
+    stopped = pipeline.vista(scale, config, out=tmp_path / "stopped", until=2)[0]
     assert stopped.step == 2 and trunk_path(tmp_path / "stopped", config).exists()
-    resumed = train_vista(scale, config, out=tmp_path / "stopped")[0]
-    continued = train_vista(scale, config, out=tmp_path / "continued", trunk=trunk_path(tmp_path / "stopped", config))[0]
+    resumed = pipeline.vista(scale, config, out=tmp_path / "stopped")[0]
+    continued = pipeline.vista(scale, config, out=tmp_path / "continued", trunk=trunk_path(tmp_path / "stopped", config))[0]
     for other in (resumed, continued):
         assert other.step == 4 and len(other.history) == 4
         weights = other.model.state_dict()
         assert all(torch.allclose(tensor, weights[name], atol=1e-6) for name, tensor in straight.model.state_dict().items())
     shorter = replace(config, train=replace(config.train, steps=3))  # another schedule: continues, on its own learning rate
-    assert train_vista(scale, shorter, out=tmp_path / "shorter", trunk=trunk_path(tmp_path / "stopped", config))[0].step == 3
+    assert pipeline.vista(scale, shorter, out=tmp_path / "shorter", trunk=trunk_path(tmp_path / "stopped", config))[0].step == 3
     with pytest.raises(ValueError, match="content_first_steps"):
-        train_vista(scale, replace(config, content_first_steps=1), out=tmp_path / "wrong", trunk=trunk_path(tmp_path / "stopped", config))
+        pipeline.vista(scale, replace(config, content_first_steps=1), out=tmp_path / "wrong", trunk=trunk_path(tmp_path / "stopped", config))
 
 
 @pytest.mark.slow
 def test_the_operating_point_is_chosen_on_transfer_sources_that_the_transfer_setting_never_reads(artifacts):
     from minivista.config import get_scale
-    from minivista.evaluation_protocol import evaluation_config, settings_for
+    from minivista import pipeline
     from minivista.reproduce import prepared_data, run_plan
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
-    settings = settings_for(scale, prepared_data(scale, run_plan(scale)["VISTA"].stage1, "cpu"), evaluation_config(scale))
+    settings = pipeline.settings(scale, prepared_data(scale, run_plan(scale)["VISTA"].stage1, "cpu"))
     test, val = ({motion.tobytes() for motion in settings[name].real_motions} for name in ("transfer", "transfer_val"))
     assert test and val and not test & val
     assert len(settings["transfer_val"].texts) == len(settings["transfer_val"].references) == len(settings["transfer_val"].frames)
@@ -174,7 +177,8 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     from dataclasses import replace
 
     from minivista.config import get_scale
-    from minivista.reproduce import ABLATION_STEPS, FROM_TRUNK, run_plan
+    from minivista.pipeline import ABLATION_STEPS
+    from minivista.reproduce import FROM_TRUNK, run_plan
     from minivista.vista_training import trunk_path
     scale = get_scale("ci")
     plan = run_plan(scale)
@@ -194,7 +198,7 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
 
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
-    from minivista.evaluation_protocol import evaluation_config
+    from minivista.pipeline import evaluation_config
     from minivista.report import RECOMMENDED_ROW
     from minivista.reproduce import (MEAN_POOLING_DUALAE, TRUNK, candidate_units, evaluation_tasks, reproduction_jobs, row_units,
                                      run_plan, unit_name)
@@ -241,14 +245,15 @@ def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_o
     """Every worker makes the DualAE's tokens on its own threads (their bits depend on the count), so
     a run's weights do not depend on which worker trained it; the classifier trains on a
     one-process run's threads, so both read the same classifier."""
-    from minivista import reproduce
+    from minivista import pipeline, reproduce
     from minivista.config import get_scale
     seen = {}
     monkeypatch.setattr(reproduce, "_CACHE", {})
-    monkeypatch.setattr(reproduce, "stage1_model", lambda *args, **kwargs: (None, None))
-    monkeypatch.setattr(reproduce, "make_text_encoder", lambda *args: None)
-    monkeypatch.setattr(reproduce, "prepare_data", lambda *args: seen.setdefault("tokens", torch.get_num_threads()) and "data")
-    monkeypatch.setattr(reproduce, "style_classifier", lambda scale, data, *args: (seen.setdefault("classifier", torch.get_num_threads()), 0.9))
+    monkeypatch.setattr(pipeline, "dualae", lambda *args, **kwargs: (None, None))
+    monkeypatch.setattr(pipeline, "text_encoder", lambda *args: None)
+    monkeypatch.setattr(pipeline, "tokens", lambda *args: seen.setdefault("tokens", torch.get_num_threads()) and "data")
+    monkeypatch.setattr(pipeline, "training_classifier",
+                        lambda scale, data, *args, **kwargs: (seen.setdefault("classifier", torch.get_num_threads()), 0.9))
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -10,8 +10,10 @@ from minivista.config import get_scale
 from minivista.data import transfer_pairs
 from minivista.guidance import Guidance
 from minivista.metrics import mpjpe
-from minivista.sampling import (check_request, generate_features, load_trained, pick_reference, read_style_video, reference_clips,
+from minivista.pipeline import trained_vista
+from minivista.sampling import (check_request, generate_features, pick_reference, read_style_video, reference_clips,
                                 style_from_video)
+from minivista.vivit import ViViT
 from minivista.vista_training import load_vista
 from minivista.style_feature_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
 from minivista.text import HashEncoder
@@ -41,11 +43,11 @@ def test_unknown_style_names_the_known_ones(ci_world):
 
 
 def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
-    scale = get_scale("ci", 0)
+    backbone = ViViT("tiny")  # the ci scale's backbone: 64x64 frames
     small = tmp_path / "small.npy"
     np.save(small, np.zeros((16, 32, 32, 3), np.uint8))
     with pytest.raises(ValueError, match="32x32 frames; the frozen ViViT reads 64x64"):
-        style_from_video(small, scale)
+        style_from_video(small, backbone)
     flat = tmp_path / "flat.npy"
     np.save(flat, np.zeros((16, 64, 64), np.uint8))
     with pytest.raises(ValueError, match="expected \\(T, H, W, 3\\)"):
@@ -53,7 +55,7 @@ def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
     floats = tmp_path / "floats.npy"
     np.save(floats, np.zeros((16, 64, 64, 3), np.float32))
     with pytest.raises(ValueError, match="uint8"):
-        style_from_video(floats, scale)
+        style_from_video(floats, backbone)
     with pytest.raises(FileNotFoundError):
         read_style_video(tmp_path / "missing.npy")
     one_view = tmp_path / "one.npy"
@@ -63,7 +65,7 @@ def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
 
 def test_missing_or_foreign_checkpoints_get_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m minivista train"):
-        load_trained(get_scale("ci", 0), tmp_path / "none.pt", "cpu")
+        trained_vista(get_scale("ci", 0), tmp_path / "none.pt", "cpu")
     stage1_like = Trainer(torch.nn.Linear(2, 2), TrainConfig(steps=1), tmp_path / "dualae.pt", run_config={"stage1": {}})
     stage1_like.save()
     with pytest.raises(ValueError, match="not a VISTA checkpoint"):

@@ -1,0 +1,55 @@
+"""The build order (minivista/pipeline.py): where a scale's artifacts live, how runs are named, and
+that no other module maps a scale to folders or presets."""
+
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from minivista import pipeline
+from minivista.config import get_scale
+
+PACKAGE = Path(pipeline.__file__).parent
+# The modules that train, encode, score or sample what they are given: they never see a Scale.
+GIVEN_WHAT_THEY_USE = ("dualae_training", "vista_training", "tokens", "video_features", "evaluation_protocol", "sampling",
+                       "own_words", "cross_batch", "style_feature_classifier", "evaluators", "training")
+
+
+def test_a_scale_and_seed_have_a_folder_of_their_own(tmp_path, monkeypatch):
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    ci, other_seed = get_scale("ci"), get_scale("ci", seed=3)
+    assert pipeline.artifact_dir(ci) == tmp_path / "ci-seed0" and pipeline.artifact_dir(other_seed) == tmp_path / "ci-seed3"
+    assert pipeline.world_dir(ci).parent == pipeline.video_dir(ci).parents[1] == pipeline.artifact_dir(ci)
+    assert pipeline.dualae_run_dir(ci).parent == pipeline.vista_run_dir(ci).parent == tmp_path / "ci-seed0" / "runs"
+
+
+def test_run_folders_are_named_by_what_trains_them_not_by_the_seed_or_device(tmp_path, monkeypatch):
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    scale = get_scale("ci")
+    stage1, stage2 = pipeline.stage1_config(scale), pipeline.stage2_config(scale)
+    longer = replace(stage2, train=replace(stage2.train, steps=stage2.train.steps + 1))
+    assert pipeline.vista_run_dir(scale, config=longer) != pipeline.vista_run_dir(scale)
+    assert pipeline.vista_run_dir(scale, stage1=tmp_path / "other.pt") != pipeline.vista_run_dir(scale)
+    on_cuda = replace(stage2, train=replace(stage2.train, seed=7, device="cuda"))
+    assert pipeline.vista_run_dir(scale, config=on_cuda) == pipeline.vista_run_dir(scale)
+    mean = replace(stage1, dualae=replace(stage1.dualae, pooling="mean"))
+    assert pipeline.dualae_run_dir(scale, config=mean) != pipeline.dualae_run_dir(scale)
+    assert re.fullmatch(r"dualae-[0-9a-f]{8}", pipeline.dualae_run_dir(scale).name)
+
+
+def test_scales_without_a_preset_say_so():
+    with pytest.raises(ValueError, match="paired transfer set"):
+        pipeline.evaluation_config(get_scale("paper"))
+    with pytest.raises(ValueError, match="step budgets"):
+        pipeline.ablation_steps(get_scale("paper"))
+
+
+def test_only_the_pipeline_maps_a_scale_to_folders_and_presets():
+    for module in GIVEN_WHAT_THEY_USE:
+        source = (PACKAGE / f"{module}.py").read_text()
+        assert not re.search(r"\bScale\b|\bscale\.|artifact_dir|world_dir|video_dir\(", source), module
+    for path in PACKAGE.glob("*.py"):
+        if path.name != "pipeline.py":
+            source = path.read_text()
+            assert not re.search(r"PRESETS\[scale|def (artifact_dir|world_dir|video_dir)\b", source), path.name
