@@ -162,9 +162,9 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
     return trainer
 
 
-def load_dualae(path: str | Path) -> DualAE:
-    """A trained DualAE (EMA weights) from its checkpoint."""
-    state = load_checkpoint(path)
+def load_dualae(path: str | Path, state: dict | None = None) -> DualAE:
+    """A trained DualAE (EMA weights) from its checkpoint (or its already loaded `state`)."""
+    state = state or load_checkpoint(path)
     model = DualAE(DualAEConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["run_config"]["dualae"].items()}))
     model.load_state_dict(state["ema"] if state["ema"] is not None else state["model"])
     return model.eval()

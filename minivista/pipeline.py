@@ -135,15 +135,15 @@ def features(scale: Scale, device: str = "cpu", progress: bool = False) -> tuple
 def style_set_features(scale: Scale, device: str = "cpu", progress: bool = False) -> dict:
     """Clip id -> (2, S, D) features of the style set: built where missing, then loaded once per process
     (sampling asks for one reference at a time)."""
-    return _style_set_features(scale, artifact_dir(scale), device, progress)
+    return _loaded_features(scale, artifact_dir(scale), device, progress)[1]
 
 
 @functools.lru_cache(maxsize=4)
-def _style_set_features(scale: Scale, folder: Path, device: str, progress: bool) -> dict:
-    # `folder` is in the key: another $MINIVISTA_ARTIFACTS is another cache. A feature file is named
-    # by its backbone's weights, so what one holds never changes.
+def _loaded_features(scale: Scale, folder: Path, device: str, progress: bool) -> tuple[str, dict]:
+    """(the features' key, the features): `folder` is in the cache's key, so another $MINIVISTA_ARTIFACTS
+    is another entry; a feature file is named by its backbone's weights, so what one holds never changes."""
     path, key, _ = features(scale, device, progress)
-    return load_features(path, key)
+    return key, load_features(path, key)
 
 
 def dualae_data(scale: Scale, device: str = "cpu", progress: bool = False) -> Stage1Data:
@@ -155,7 +155,7 @@ def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "du
     """Stage 1 trained (or resumed, or loaded when finished) into its run folder (or `out`): (trainer, data).
     `data` (from an earlier call) saves reloading the sets when several variants are trained."""
     config = config or stage1_config(scale)
-    _, key, _ = features(scale, device, progress)
+    key, _ = _loaded_features(scale, artifact_dir(scale), device, progress)
     data = data or dualae_data(scale, device, progress)
     trainer = train_dualae(config, data, out or dualae_run_dir(scale, name, config), key, scale.seed, device, progress)
     return trainer, data
@@ -171,7 +171,8 @@ def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint
             raise FileNotFoundError(f"Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
                                     "(pipeline.dualae_run with its config and name)")
         dualae_run(scale, device=device, progress=progress)
-    return load_dualae(checkpoint), style_set_features(scale, device, progress)
+        state = None  # trained just now: read the finished checkpoint
+    return load_dualae(checkpoint, state), style_set_features(scale, device, progress)
 
 
 def text_encoder(scale: Scale, config: Stage2Config | None = None):
