@@ -135,6 +135,7 @@ def train_command(scale_name: str | None, seed: int, device: str, out: Path | No
 
 
 SAMPLE_DEFAULTS = {"cfg": "3way", "s_text": 4.5, "s_style": 2.0}
+GUIDANCE_MODES = ["2way", "3way", "3way-style-first", "3way-text-first", "none"]
 
 
 def sample_command(args) -> dict:
@@ -176,28 +177,38 @@ def evaluate_command(args) -> dict:
 
     scale = get_scale(args.scale, args.seed)
     config = pipeline.evaluation_config(scale)
-    model, text_encoder, _, run_config = pipeline.trained_vista(scale, args.checkpoint, args.device)
-    checkpoint = args.checkpoint or pipeline.vista_run_dir(scale) / "checkpoint.pt"
-    stage1 = Path(run_config["stage1_checkpoint"])
-    dualae, features = pipeline.dualae(scale, args.device, checkpoint=stage1)
-    data = pipeline.tokens(scale, dualae, features, text_encoder)
-    if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):
-        raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
-                         "it was trained on other data; pass the scale it was trained at, or train again")
+    if args.method == "vista":
+        model, text_encoder, _, run_config = pipeline.trained_vista(scale, args.checkpoint, args.device)
+        checkpoint = args.checkpoint or pipeline.vista_run_dir(scale) / "checkpoint.pt"
+        stage1 = Path(run_config["stage1_checkpoint"])
+        dualae, features = pipeline.dualae(scale, args.device, checkpoint=stage1)
+        data = pipeline.tokens(scale, dualae, features, text_encoder)
+        if dualae.config != model.dualae.config or not np.allclose(model.latent_mean.cpu().numpy(), data.latent_mean, atol=1e-4):
+            raise ValueError(f"{checkpoint} does not match the {scale.name} world and its DualAE ({stage1}): "
+                             "it was trained on other data; pass the scale it was trained at, or train again")
+    else:
+        if args.checkpoint:
+            raise ValueError("--checkpoint names a VISTA run; a baseline is trained (or loaded) in the scale's own run folder")
+        model, data, _ = pipeline.baseline(scale, args.method, args.device, progress=True)
+        text_encoder, checkpoint = pipeline.text_encoder(scale), pipeline.baseline_run_dir(scale, args.method)
     evaluators = pipeline.evaluators(scale, data, config, args.device)
     settings = pipeline.settings(scale, data, config)
     start = time.perf_counter()
-    output = {"checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
+    output = {"method": args.method, "checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
     if args.s_style_sweep:
         table2 = []  # Table 2 for this checkpoint, by `reproduce`'s recipe at --s-text
+        s_text = 4.5 if args.s_text is None else args.s_text
         for s_style in args.s_style_sweep:
-            _, _, guidance, which, replications = table2_task(s_style, config.sweep_replications, args.s_text)
+            _, _, guidance, which, replications = table2_task(s_style, config.sweep_replications, s_text)
             table2.append(table2_row(s_style, evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config,
                                                              args.seed, which=which, replications=replications)))
-        output.update({"s_text": args.s_text, "replications": replications, "table2": table2,
+        output.update({"s_text": s_text, "replications": replications, "table2": table2,
                        "spearman": table2_spearman(table2)})
     else:
-        guidance = Guidance(args.cfg, args.s_text, args.s_style)
+        default = (Guidance(SAMPLE_DEFAULTS["cfg"], SAMPLE_DEFAULTS["s_text"], SAMPLE_DEFAULTS["s_style"]) if args.method == "vista"
+                   else pipeline.baseline_guidance(args.method))
+        guidance = Guidance(args.cfg or default.mode, default.s_text if args.s_text is None else args.s_text,
+                            default.s_style if args.s_style is None else args.s_style)
         result = evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config, args.seed)
         output.update({"guidance": asdict(guidance), "replications": config.replications,
                        **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}})
@@ -293,7 +304,7 @@ def main(argv=None) -> None:
     reference = sample.add_mutually_exclusive_group(required=True)
     reference.add_argument("--style", help="a style's name: a held-out reference clip of it")
     reference.add_argument("--style-video", type=Path, help="our renderer's .npz, or a .npy of frames (T, H, W, 3)")
-    sample.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
+    sample.add_argument("--cfg", choices=GUIDANCE_MODES, default=SAMPLE_DEFAULTS["cfg"])
     sample.add_argument("--s-text", type=guidance_scale, default=SAMPLE_DEFAULTS["s_text"], help="text scale (2-way: its scale s)")
     sample.add_argument("--s-style", type=guidance_scale, default=SAMPLE_DEFAULTS["s_style"], help="style scale (3-way)")
     sample.add_argument("--length", type=int, default=120, help="frames at 20 fps, a multiple of 4 in 40..196")
@@ -308,9 +319,12 @@ def main(argv=None) -> None:
     evaluate.add_argument("--scale", choices=sorted(SCALES), default=None)
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--checkpoint", type=Path, default=None, help="default: the scale's trained run")
-    evaluate.add_argument("--cfg", choices=["2way", "3way", "3way-style-first", "none"], default=SAMPLE_DEFAULTS["cfg"])
-    evaluate.add_argument("--s-text", type=guidance_scale, default=SAMPLE_DEFAULTS["s_text"])
-    evaluate.add_argument("--s-style", type=guidance_scale, default=SAMPLE_DEFAULTS["s_style"])
+    evaluate.add_argument("--method", choices=["vista", "smoodi", "lora-mdm"], default="vista",
+                          help="VISTA, or one of the paper's baselines (trained first where missing)")
+    evaluate.add_argument("--cfg", choices=GUIDANCE_MODES, default=None,
+                          help=f"default: the method's own (VISTA {SAMPLE_DEFAULTS['cfg']}, SMooDi 3way-text-first, LoRA-MDM 2way)")
+    evaluate.add_argument("--s-text", type=guidance_scale, default=None, help="default: the method's own")
+    evaluate.add_argument("--s-style", type=guidance_scale, default=None, help="default: the method's own")
     evaluate.add_argument("--s-style-sweep", type=style_scales, default=None, metavar="S,S,...",
                           help="instead: the Table 2 sweep, 3-way at --s-text over these s_style (e.g. 1,2,3,4,5)")
     evaluate.add_argument("--device", default="cpu")

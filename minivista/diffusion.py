@@ -58,6 +58,7 @@ class GaussianDiffusion:
         previous = np.concatenate([[1.0], alpha_bar[:-1]])
         betas = 1 - alpha_bar / previous                              # respaced β_i = 1 - ᾱ_i / ᾱ_{i-1}
         self.timesteps = torch.from_numpy(timesteps)
+        self.train_alpha_bar = torch.from_numpy(full)                 # ᾱ at every training index, for x_0 -> ε
         self.alpha_bar = torch.from_numpy(alpha_bar)                  # float64 for the sampler's algebra
         self.alpha_bar_previous = torch.from_numpy(previous)
         self.betas = torch.from_numpy(betas)
@@ -88,6 +89,12 @@ class GaussianDiffusion:
         """x̂_0 = (x_t - sqrt(1 - ᾱ_t) ε̂) / sqrt(ᾱ_t); large where ᾱ_t is tiny, so callers guard it."""
         alpha_bar = self._at(self.alpha_bar, index, x_t)
         return (x_t - (1 - alpha_bar).sqrt() * epsilon) / alpha_bar.sqrt()
+
+    def epsilon_from_x0(self, x_t: torch.Tensor, t: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
+        """ε = (x_t - sqrt(ᾱ_t) x̂_0) / sqrt(1 - ᾱ_t) at training indices t: how a network that predicts
+        x_0 (MDM) is driven by this ε sampler; guidance is linear, so blending x̂_0 or ε is the same."""
+        alpha_bar = self._at(self.train_alpha_bar, t, x_t)
+        return (x_t - alpha_bar.sqrt() * x0) / (1 - alpha_bar).sqrt()
 
     def training_terms(self, x0: torch.Tensor, generator: torch.Generator | None = None):
         """A random level and noise per row: (index (N,), noise like x0, x_t like x0)."""

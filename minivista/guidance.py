@@ -6,6 +6,10 @@ text t and style s, and 0 in a slot means the null condition (zero text vector, 
     2-way             ε = ε(0,0) + s · (ε(t,s) − ε(0,0))
     3-way (additive)  ε = ε(0,0) + s_text · (ε(t,0) − ε(0,0)) + s_style · (ε(0,s) − ε(0,0))
     3-way style-first ε = ε(0,0) + s_style · (ε(0,s) − ε(0,0)) + s_text · (ε(t,s) − ε(0,s))
+    3-way text-first  ε = ε(0,0) + s_text · (ε(t,0) − ε(0,0)) + s_style · (ε(t,s) − ε(t,0))
+
+The text-first form is SMooDi's decomposed guidance (its defaults s_text 7.5, s_style 1.5): the
+style term is measured with the text on, so it pulls style into what the text already asks for.
 
 Additive 3-way gives the user two independent dials: text pulls content, style pulls style.
 All branches see the same x_t (one chain, so the same noise in every branch), and are evaluated as
@@ -24,12 +28,13 @@ BRANCHES = {
     "2way": (TEXT_AND_STYLE, NULL),
     "3way": (TEXT_ONLY, STYLE_ONLY, NULL),
     "3way-style-first": (STYLE_ONLY, TEXT_AND_STYLE, NULL),
+    "3way-text-first": (TEXT_ONLY, TEXT_AND_STYLE, NULL),
 }
 
 
 @dataclass(frozen=True)
 class Guidance:
-    mode: str = "2way"                 # "none", "2way", "3way" (additive) or "3way-style-first"
+    mode: str = "2way"                 # "none", "2way", "3way" (additive), "3way-style-first" or "3way-text-first"
     s_text: float = 4.5                # the text scale (2-way: its single scale s)
     s_style: float = 2.0               # the style scale (3-way only)
 
@@ -51,6 +56,9 @@ def combine(guidance: Guidance, epsilon: dict) -> torch.Tensor:
         return e[NULL] + guidance.s_text * (e[TEXT_AND_STYLE] - e[NULL])
     if guidance.mode == "3way":
         return e[NULL] + guidance.s_text * (e[TEXT_ONLY] - e[NULL]) + guidance.s_style * (e[STYLE_ONLY] - e[NULL])
+    if guidance.mode == "3way-text-first":
+        return (e[NULL] + guidance.s_text * (e[TEXT_ONLY] - e[NULL])
+                + guidance.s_style * (e[TEXT_AND_STYLE] - e[TEXT_ONLY]))
     return (e[NULL] + guidance.s_style * (e[STYLE_ONLY] - e[NULL])
             + guidance.s_text * (e[TEXT_AND_STYLE] - e[STYLE_ONLY]))
 

@@ -9,6 +9,7 @@
     tokens      text/                                tokens.py: both sets as the DualAE's tokens, captions embedded
     classifier  classifiers/                         vista_training.py: Stage 2's training-only style classifier
     vista       runs/vista-TAG/                      vista_training.py: Stage 2
+    baselines   runs/smoodi-TAG/, runs/lora-mdm-TAG/ baselines/: the paper's SMooDi and LoRA-MDM on the same tokens
     evaluators  evaluators/                          evaluation_protocol.py: the frozen scorers
 
 Each step calls the one above it first, so asking for any artifact builds whatever it needs and
@@ -21,10 +22,15 @@ made the artifact, so a changed config or weight builds afresh.
 from __future__ import annotations
 
 import functools
+from dataclasses import asdict
 import os
 from pathlib import Path
 
+from .atomic_io import cache_key
+from .baselines.lora_mdm import LORA_MDM_PRESETS, load_lora_mdm, train_lora_mdm
+from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, train_smoodi
 from .config import Scale
+from .guidance import Guidance
 from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
 from .evaluation_protocol import EVALUATION_PRESETS, EvaluationConfig, Evaluators, evaluators_for, settings_for
 from .motion import Normalizer
@@ -93,6 +99,34 @@ def ablation_steps(scale: Scale) -> int:
 
 def dualae_run_dir(scale: Scale, name: str = "dualae", config: Stage1Config | None = None) -> Path:
     return artifact_dir(scale) / "runs" / dualae_run_name(config or stage1_config(scale), name)
+
+
+BASELINE_PRESETS = {"smoodi": SMOODI_PRESETS, "lora-mdm": LORA_MDM_PRESETS}
+
+
+def baseline_config(scale: Scale, method: str):
+    """The scale's preset of a baseline ("smoodi" or "lora-mdm")."""
+    if method not in BASELINE_PRESETS:
+        raise ValueError(f"unknown baseline {method!r}; choose one of {sorted(BASELINE_PRESETS)}")
+    presets = BASELINE_PRESETS[method]
+    if scale.name not in presets:
+        raise ValueError(f"{method} has presets for the {sorted(presets)} scales, not {scale.name!r}")
+    return presets[scale.name]
+
+
+def baseline_guidance(method: str) -> Guidance:
+    """Each baseline's own guidance at its authors' defaults: SMooDi's decomposed 7.5 / 1.5, MDM's 2.5."""
+    smoodi, lora_mdm = SMOODI_PRESETS["small"], LORA_MDM_PRESETS["small"]
+    return {"smoodi": Guidance(SMOODI_GUIDANCE, smoodi.s_text, smoodi.s_style),
+            "lora-mdm": Guidance("2way", lora_mdm.guidance_scale, 0.0)}[method]
+
+
+def baseline_run_dir(scale: Scale, method: str, config=None, stage1: Path | None = None) -> Path:
+    """A baseline's folder, named by its config and the Stage 1 checkpoint whose tokens (and video latents) it reads."""
+    config = config or baseline_config(scale, method)
+    stage1 = stage1 or dualae_run_dir(scale) / "checkpoint.pt"
+    described = [asdict(config), str(stage1)]
+    return artifact_dir(scale) / "runs" / f"{method}-{cache_key(described, 8)}"
 
 
 def vista_run_dir(scale: Scale, name: str = "vista", config: Stage2Config | None = None, stage1: Path | None = None) -> Path:
@@ -204,6 +238,34 @@ def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | No
     trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint, scale.seed, device, progress,
                                   snapshot_every, until, trunk)
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
+
+
+def baseline(scale: Scale, method: str, device: str = "cpu", progress: bool = False, data: TokenData | None = None,
+             config=None):
+    """A baseline trained (or resumed, or loaded when finished) on the scale's DualAE tokens, captions and
+    frozen video features, as VISTA is: (model, tokens, report)."""
+    config = config or baseline_config(scale, method)
+    stage1_checkpoint = dualae_run_dir(scale) / "checkpoint.pt"
+    dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint)
+    encoder = text_encoder(scale)
+    data = data or tokens(scale, dualae_model, clip_features, encoder)
+    out = baseline_run_dir(scale, method, config, stage1_checkpoint)
+    if method == "smoodi":
+        model, report = train_smoodi(config, dualae_model, data, clip_features, out, stage1_checkpoint, scale.seed, device, progress)
+    else:
+        model, report = train_lora_mdm(config, data, clip_features, encoder, artifact_dir(scale) / "text", out, scale.seed, device,
+                                       progress)
+    return model, data, report
+
+
+def trained_baseline(scale: Scale, method: str, device: str = "cpu"):
+    """A finished baseline of the scale's default run folder, for sampling (train it with `baseline`)."""
+    folder = baseline_run_dir(scale, method)
+    checkpoint = folder / "adaptor.pt"
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"no trained {method} at {folder}: python -m minivista evaluate --method {method} "
+                                f"--scale {scale.name} trains it")
+    return (load_smoodi if method == "smoodi" else load_lora_mdm)(checkpoint, device)
 
 
 def evaluators(scale: Scale, data: TokenData, config: EvaluationConfig | None = None, device: str = "cpu") -> Evaluators:

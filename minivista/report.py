@@ -18,6 +18,12 @@ from .metrics import spearman
 FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
 NO_STYLE_ROW = "VISTA-3way s_style=0"  # the style dial at zero: where "no style" sits
 RECOMMENDED_ROW = "VISTA-recommended"
+BASELINE_ROWS = {"SMooDi": "smoodi", "LoRA-MDM": "lora-mdm"}  # row -> method (baselines/)
+# The paper's Table 1 (real HumanML3D and rendered 100STYLE, its evaluators): styled SRA % and FID,
+# transfer SRA % and R-P3 %, base FID. Trends compare with ours; the numbers are of another world.
+PAPER_TABLE1 = {"SMooDi": (68.1, 9.74, 48.0, 75.0, 0.80), "LoRA-MDM": (55.3, 12.67, 14.0, 60.4, 4.42),
+                "VISTA-2way": (77.8, 4.74, 70.0, 60.4, 2.49), "VISTA-3way": (59.7, 4.27, 50.0, 68.8, 2.49)}
+PAPER_COLUMNS = (("styled_sra", True), ("styled_fid", False), ("transfer_sra", True), ("transfer_rp3", True), ("base_fid", False))
 
 
 def versions() -> dict:
@@ -81,6 +87,15 @@ def markdown(results: dict) -> str:
     for name, row in results["table1"].items():
         lines.append(f"| {name} | " + " | ".join(cell(row[key], percent, row.get(f"{key}_interval"))
                                                 for key, _, percent in TABLE1_COLUMNS) + " |")
+    lines += ["", "## The paper's Table 1 beside ours", "",
+              "Paper / ours. The paper's world is real motion capture scored by its own evaluators; ours is the synthetic "
+              "world and this project's evaluators, so the orderings compare, not the values.", "",
+              "| row | styled SRA % | styled FID | transfer SRA % | transfer R-P3 % | base FID |", "|---|---|---|---|---|---|"]
+    for name, paper in PAPER_TABLE1.items():
+        ours = results["table1"].get(name)
+        if ours is not None:
+            lines.append(f"| {name} | " + " | ".join(f"{value:g} / {cell(ours[key], percent)}"
+                                                    for value, (key, percent) in zip(paper, PAPER_COLUMNS)) + " |")
     lines += ["", "## Table 2 analogue (3-way, s_text 4.5)", "",
               "| s_style | styled SRA % | styled R-P3 % | styled FID | transfer SRA % | transfer R-P3 % | skating |", "|---|---|---|---|---|---|---|"]
     for row in results["table2"]:

@@ -13,7 +13,11 @@ Runs (each cached in its own run folder, so a second call only evaluates):
 The ablations concern the style pathway; those that share VISTA's model and tokens share its
 content-first work, and every ablation is read against "ablation: none".
 
-Table 1 rows: GT (held-out ground truth), VISTA-2way (s = 4.5), VISTA-3way (s_text 4.5,
+Baselines (baselines/), trained on the same DualAE tokens, captions and frozen video features:
+    SMooDi           a frozen latent prior with a ControlNet style adaptor, its decomposed guidance (7.5 / 1.5)
+    LoRA-MDM         a frozen MDM with rank-5 LoRA and video prefix tokens, MDM's guidance (2.5)
+
+Table 1 rows: GT (held-out ground truth), SMooDi and LoRA-MDM at their own guidance, VISTA-2way (s = 4.5), VISTA-3way (s_text 4.5,
 s_style 2.0), VISTA-recommended (of OPERATING_POINTS, the one with the highest transfer joint on
 transfer_val: the transfer set's val sources, disjoint from the test sources that the transfer
 setting reads), VISTA-3way with s_style 0 (the style dial at zero), and the ablation rows at 2-way
@@ -50,7 +54,7 @@ from . import pipeline
 from .evaluation_protocol import ground_truth_scores, sample_setting, setting_guidance, summarise, table1_row
 from .guidance import Guidance
 from .atomic_io import atomic_write_json, atomic_write_text, json_ready
-from .report import NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
+from .report import BASELINE_ROWS, NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
 from .schedule import Job, default_workers, run_schedule
 from .dualae_training import Stage1Config
 from .pipeline import evaluation_config, stage1_config, stage2_config
@@ -169,6 +173,13 @@ def train_job(scale: Scale, name: str, device: str, progress: bool) -> dict[str,
     return {name: round(train_run(scale, name, device, progress).seconds, 1)}
 
 
+def baseline_job(scale: Scale, row: str, device: str, progress: bool) -> dict[str, float]:
+    """Train (or load) one baseline on the default DualAE's tokens: its training seconds by row name."""
+    _, _, report = pipeline.baseline(scale, BASELINE_ROWS[row], device, progress,
+                                     data=prepared_data(scale, run_plan(scale)["VISTA"].stage1, device))
+    return {row: round(report["prior_seconds"] + report["adaptor_seconds"], 1)}
+
+
 def trunk_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
     """VISTA's run up to the end of its content-first steps, where it keeps its state for the ablations."""
     trainer = train_run(scale, "VISTA", device, progress, until=stage2_config(scale).content_first_steps)
@@ -177,7 +188,7 @@ def trunk_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
 
 def data_and_settings(scale: Scale, run: str, device: str):
     """A run's DualAE tokens and prompts, and the evaluation settings drawn from them."""
-    stage1_checkpoint = run_plan(scale)[run].stage1
+    stage1_checkpoint = run_plan(scale)["VISTA" if run in BASELINE_ROWS else run].stage1
     data = prepared_data(scale, stage1_checkpoint, device)
     return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: pipeline.settings(scale, data))
 
@@ -206,9 +217,12 @@ def ground_truth_job(scale: Scale, device: str) -> dict:
 def sample_job(scale: Scale, unit: tuple, device: str) -> dict:
     """Sample and score one unit (run, guidance, setting, replication): that replication's metrics."""
     run, guidance, setting, replication = unit
-    folder = run_plan(scale)[run].folder
     data, settings = data_and_settings(scale, run, device)
-    model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
+    if run in BASELINE_ROWS:
+        model = cached(("baseline", run), lambda: pipeline.trained_baseline(scale, BASELINE_ROWS[run], device))
+    else:
+        folder = run_plan(scale)[run].folder
+        model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
     return sample_setting(model, settings[setting], guidance, process_evaluators(scale, device), process_text_encoder(scale), data,
                           evaluation_config(scale), scale.seed, replication)
 
@@ -247,7 +261,9 @@ def recommended_job(scale: Scale, device: str, needed: dict) -> dict:
 def evaluation_tasks(config) -> list[tuple]:
     """(row, run, guidance, settings, replications) of every sampled row but the recommended one."""
     two_way, table1, sweep = Guidance("2way", 4.5), config.replications, config.sweep_replications
-    tasks = [("VISTA-2way", "VISTA", two_way, ("styled", "transfer", "base"), table1),
+    tasks = [(row, row, pipeline.baseline_guidance(method), ("styled", "transfer", "base"), table1)
+             for row, method in BASELINE_ROWS.items()]
+    tasks += [("VISTA-2way", "VISTA", two_way, ("styled", "transfer", "base"), table1),
              ("VISTA-3way", "VISTA", Guidance("3way", 4.5, 2.0), ("styled", "transfer", "base"), table1),
              (NO_STYLE_ROW, "VISTA", Guidance("3way", 4.5, 0.0), ("styled", "transfer"), table1)]
     tasks += [(f"ablation: {name}", name, two_way, ("styled", "transfer", "base"), sweep) for name in ("none",) + ABLATIONS]
@@ -289,6 +305,7 @@ SAMPLING_COST = 16
 CLASSIFIER_COST = 40
 PASS1_COST = 0.3  # a step of pass 1 alone, in full steps (0.37 s against 1.14 s with the cycle half the time)
 MEAN_POOLING_DUALAE = "mean pooling DualAE"
+BASELINE_COST = 0.15  # a baseline's step (prior or adaptor, batch 32), in full Stage 2 steps
 
 
 def sampling_cost(unit: tuple) -> float:
@@ -314,6 +331,10 @@ def reproduction_jobs(scale: Scale, device: str, progress: bool, classifier_thre
         else:
             cost += PASS1_COST * content_first
         jobs[name] = Job(train_job, (scale, name, device, progress), cost, needs)
+    for row, method in BASELINE_ROWS.items():
+        preset = pipeline.baseline_config(scale, method)
+        jobs[row] = Job(baseline_job, (scale, row, device, progress), BASELINE_COST * (preset.prior_train.steps + preset.adaptor_train.steps),
+                        ("classifier",))
     units = [unit for task in evaluation_tasks(config) for rows in row_units(task).values() for unit in rows]
     for unit in units + candidate_units(config):
         jobs[unit_name(unit)] = Job(sample_job, (scale, unit, device), sampling_cost(unit), needs=(unit[0], "evaluators"))
@@ -341,7 +362,7 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     scheduled = time.perf_counter() - start
     with pool or nullcontext():
         done, finished_at = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
-    training_jobs = [MEAN_POOLING_DUALAE, *plan] + ([TRUNK] if TRUNK in jobs else [])
+    training_jobs = [MEAN_POOLING_DUALAE, *plan, *BASELINE_ROWS] + ([TRUNK] if TRUNK in jobs else [])
     run_seconds = {name: seconds for job in training_jobs for name, seconds in done[job].items()}
     evaluations = {"GT": done["GT"]["scores"]}
     for task in evaluation_tasks(config):

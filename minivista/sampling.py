@@ -105,15 +105,20 @@ def check_request(texts: list[str], frames: list[int]) -> list[int]:
 
 
 @torch.no_grad()
-def generate_features(model: VISTA, text_encoder: TextEncoder, texts: list[str], references: list[StyleReference | None],
+def generate_features(model, text_encoder: TextEncoder, texts: list[str], references: list[StyleReference | None],
                       frames: list[int], guidance: Guidance, seed: int, temperature: float = 1.0,
                       device: str = "cpu") -> list[torch.Tensor]:
-    """Normalised motion features (4L, 67) per prompt; a None reference means no style (the null token)."""
+    """Normalised motion features (4L, 67) per prompt; a None reference means no style (the null token).
+    `model` is a VISTA or a baseline of `baselines/` (which has `generate_from_references`)."""
     lengths = check_request(texts, frames)
     if not len(texts) == len(references) == len(frames):
         raise ValueError("give one style reference (or None) and one length per prompt")
     model = model.to(device).eval()
     text = text_encoder.encode(texts).to(device)
+    generator = torch.Generator(device).manual_seed(seed)
+    if not isinstance(model, VISTA):  # a baseline (baselines/) turns the references' features into its own condition
+        features = [None if r is None else r.video_features for r in references]
+        return [m.float().cpu() for m in model.generate_from_references(text, features, lengths, guidance, temperature, generator)]
     tokens = []
     for reference in references:
         if reference is None:
@@ -121,7 +126,6 @@ def generate_features(model: VISTA, text_encoder: TextEncoder, texts: list[str],
         else:
             video = torch.from_numpy(reference.video_features)[None].to(device)
             tokens.append(model.style_token(model.pooled_video(video))[0])
-    generator = torch.Generator(device).manual_seed(seed)
     # float(): under bf16 autocast (evaluation_protocol.py) the decoder's output is bf16
     return [m.float().cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
 

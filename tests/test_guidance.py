@@ -21,6 +21,11 @@ def test_guidance_formulas_reduce_to_single_branches():
     assert torch.allclose(combine(Guidance("3way", s_text=0.0, s_style=0.0), e), e[NULL])
     assert torch.allclose(combine(Guidance("3way-style-first", s_text=1.0, s_style=1.0), e), e[TEXT_AND_STYLE])
     assert torch.allclose(combine(Guidance("3way-style-first", s_text=0.0, s_style=1.0), e), e[STYLE_ONLY])
+    assert torch.allclose(combine(Guidance("3way-text-first", s_text=1.0, s_style=1.0), e), e[TEXT_AND_STYLE])
+    assert torch.allclose(combine(Guidance("3way-text-first", s_text=1.0, s_style=0.0), e), e[TEXT_ONLY])
+    # SMooDi's form: the style term is measured with the text on, ε(t,s) − ε(t,0), not against the null branch
+    smoodi = combine(Guidance("3way-text-first", s_text=7.5, s_style=1.5), e)
+    assert torch.allclose(smoodi, e[NULL] + 7.5 * (e[TEXT_ONLY] - e[NULL]) + 1.5 * (e[TEXT_AND_STYLE] - e[TEXT_ONLY]))
     assert torch.allclose(combine(Guidance("none"), e), e[TEXT_AND_STYLE])
     with pytest.raises(ValueError, match="unknown guidance"):
         Guidance("4way")

@@ -13,7 +13,8 @@ from minivista.config import get_scale
 PACKAGE = Path(pipeline.__file__).parent
 # The modules that train, encode, score or sample what they are given: they never see a Scale.
 GIVEN_WHAT_THEY_USE = ("dualae_training", "vista_training", "tokens", "video_features", "evaluation_protocol", "sampling",
-                       "own_words", "cross_batch", "style_feature_classifier", "evaluators", "training")
+                       "own_words", "cross_batch", "style_feature_classifier", "evaluators", "training",
+                       "baselines/smoodi", "baselines/lora_mdm", "baselines/denoiser")
 
 
 def test_a_scale_and_seed_have_a_folder_of_their_own(tmp_path, monkeypatch):
@@ -49,7 +50,23 @@ def test_only_the_pipeline_maps_a_scale_to_folders_and_presets():
     for module in GIVEN_WHAT_THEY_USE:
         source = (PACKAGE / f"{module}.py").read_text()
         assert not re.search(r"\bScale\b|\bscale\.|artifact_dir|world_dir|video_dir\(", source), module
-    for path in PACKAGE.glob("*.py"):
+    for path in PACKAGE.rglob("*.py"):
         if path.name != "pipeline.py":
             source = path.read_text()
             assert not re.search(r"PRESETS\[scale|def (artifact_dir|world_dir|video_dir)\b", source), path.name
+
+
+def test_baseline_runs_are_named_by_method_config_and_stage1(tmp_path, monkeypatch):
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    scale = get_scale("ci")
+    smoodi, lora = pipeline.baseline_run_dir(scale, "smoodi"), pipeline.baseline_run_dir(scale, "lora-mdm")
+    assert re.fullmatch(r"smoodi-[0-9a-f]{8}", smoodi.name) and re.fullmatch(r"lora-mdm-[0-9a-f]{8}", lora.name)
+    preset = pipeline.baseline_config(scale, "smoodi")
+    longer = replace(preset, adaptor_train=replace(preset.adaptor_train, steps=preset.adaptor_train.steps + 1))
+    assert pipeline.baseline_run_dir(scale, "smoodi", longer) != smoodi
+    assert pipeline.baseline_run_dir(scale, "smoodi", stage1=tmp_path / "other.pt") != smoodi
+    with pytest.raises(ValueError, match="unknown baseline"):
+        pipeline.baseline_config(scale, "stylemotif")
+    with pytest.raises(ValueError, match="presets for"):
+        pipeline.baseline_config(get_scale("paper"), "smoodi")
+    assert pipeline.baseline_guidance("smoodi").mode == "3way-text-first"

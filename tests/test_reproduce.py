@@ -32,7 +32,8 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
                "transfer_fid", "transfer_mpjpe_cm", "transfer_skating", "base_fid", "base_rp3", "base_skating"}
     keys = metrics | {f"{key}_interval" for key in metrics}
     rows = {"GT", "VISTA-2way", "VISTA-3way", "VISTA-3way s_style=0", "ablation: none", "ablation: no cycle", "ablation: mean pooling",
-            "ablation: early fusion", "ablation: no schedule", "ablation: other reference", "VISTA-recommended"}
+            "ablation: early fusion", "ablation: no schedule", "ablation: other reference", "VISTA-recommended", "SMooDi",
+            "LoRA-MDM"}
     assert set(results["table1"]) == rows
     extra = {"GT": {"styled_fid_floor", "transfer_fid_floor", "base_fid_floor"}, "VISTA-recommended": {"guidance"}}
     for name, row in results["table1"].items():
@@ -47,16 +48,23 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert results["versions"]["torch"].startswith("2.13") and results["seconds"]["total"] > 0
     trained = results["seconds"]["each_run_when_trained"]  # every run, cached or not, with what it took
     assert set(trained) == {"VISTA", "content trunk", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion",
-                            "no schedule", "other reference"}
+                            "no schedule", "other reference", "SMooDi", "LoRA-MDM"}
     assert results["steps"] == {"VISTA": 60, "content_first": 30, "ablations_after_content_first": 20}
     assert results["processes"]["workers"] == 2
     candidates = [candidate["guidance"] for candidate in results["recommended"]["candidates"]]
     assert results["table1"]["VISTA-recommended"]["guidance"] == results["recommended"]["guidance"] in candidates
     assert len(candidates) == 6 and all(set(t) == {"value", "threshold", "met"} for t in results["targets"].values())
     assert all(value > 0 for value in trained.values())
-    assert (out / "results.md").read_text().startswith("# minivista reproduction")
+    markdown = (out / "results.md").read_text()
+    assert markdown.startswith("# minivista reproduction") and "| SMooDi | 68.1 / " in markdown  # the paper's number beside ours
     assert (out / "table2_sweep.png").stat().st_size > 1000
     assert 0 <= results["evaluators"]["style"]["ground_truth_sra"] <= 1
+
+    baseline = tmp_path / "smoodi.json"
+    main(["evaluate", "--scale", "ci", "--method", "smoodi", "--out", str(baseline)])
+    scored = json.loads(baseline.read_text())
+    assert scored["method"] == "smoodi" and scored["guidance"] == {"mode": "3way-text-first", "s_text": 7.5, "s_style": 1.5}
+    assert scored["styled/sra"][0] == pytest.approx(results["table1"]["SMooDi"]["styled_sra"])  # the same run, seeds, samples
 
     evaluated = tmp_path / "evaluate.json"
     main(["evaluate", "--scale", "ci", "--cfg", "2way", "--out", str(evaluated)])
@@ -221,7 +229,9 @@ def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators(
     sampled_once_for_two_rows = 3 + 2 * sweep  # 3-way's 3 bases, s_style=2's 2 settings of the sweep's seeds
     assert len(samples) == sum(len(setting) for row in rows.values() for setting in row.values()) + len(candidate_units(config)) - sampled_once_for_two_rows
     assert [len(setting) for setting in rows["VISTA-2way"].values()] == [3, 3, 3] and len(rows["ablation: none"]["styled"]) == sweep
-    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT", TRUNK, RECOMMENDED_ROW}
+    assert set(jobs) - set(samples) == set(run_plan(scale)) | {"classifier", MEAN_POOLING_DUALAE, "evaluators", "GT", TRUNK, RECOMMENDED_ROW,
+                                                               "SMooDi", "LoRA-MDM"}
+    assert rows["SMooDi"]["styled"][0][1].mode == "3way-text-first" and rows["LoRA-MDM"]["styled"][0][1].s_text == 2.5
     assert MEAN_POOLING_DUALAE in jobs["mean pooling"].needs and "classifier" in jobs["early fusion"].needs
     assert all(jobs[name].needs == (TRUNK,) for name, run in run_plan(scale).items() if run.trunk or name == "VISTA")
     assert jobs[TRUNK].needs == ("classifier",)

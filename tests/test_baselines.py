@@ -1,0 +1,212 @@
+"""baselines/: each starts as its prior (zero ControlNet, zero LoRA), keeps the prior frozen, merges
+LoRA exactly, and trains and samples end to end on tiny data."""
+
+import numpy as np
+import pytest
+import torch
+from helpers import DUALAE, clips
+
+from minivista.baselines.denoiser import EncoderLayer, masked_mse
+from minivista.baselines.lora_mdm import (LORA_MDM_PRESETS, LoRALinear, LoRAMDM, add_lora, load_lora_mdm, merge_lora, phase,
+                                          pool_reference, styled_caption, train_lora_mdm)
+from minivista.baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, SMooDi, load_smoodi, shuffle_spans, train_smoodi
+from minivista.dualae import DualAE
+from minivista.guidance import Guidance
+from minivista.motion import Normalizer
+from minivista.text import HashEncoder
+from minivista.tokens import TokenData
+
+SMOODI = SMOODI_PRESETS["ci"]
+LORA_MDM = LORA_MDM_PRESETS["ci"]
+
+
+def token_data():
+    content, style = clips(10, 0, style=False), clips(9, 1)
+    for clip in content + style:
+        clip.captions = ["a person walks", "someone jogs"]
+    return TokenData(Normalizer(np.zeros(67, np.float32), np.ones(67, np.float32)), ["A", "B", "C"],
+                     np.zeros(16, np.float32), np.ones(16, np.float32),
+                     {"train": content, "val": [], "test": []}, {"train": style, "val": [], "test": []})
+
+
+def video_features(data):
+    rng = np.random.default_rng(3)
+    return {c.id: rng.standard_normal((2, len(c.tokens), DUALAE.video_dim)).astype(np.float32) for c in data.style["train"]}
+
+
+def inputs(batch=3, length=6, channels=16, text_dim=12, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    valid = torch.arange(length)[None] < torch.tensor([length, length - 2, 3])[:batch, None]
+    return (torch.randn(batch, length, channels, generator=g), torch.randint(0, 1000, (batch,), generator=g),
+            torch.randn(batch, text_dim, generator=g), valid)
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------------------------
+
+def test_padded_positions_change_nothing_at_the_real_ones():
+    torch.manual_seed(0)
+    layer = EncoderLayer(16, 2, 32, 0.0).eval()
+    x = torch.randn(1, 5, 16)
+    padding = torch.tensor([[False, False, False, True, True]])
+    changed = x.clone()
+    changed[:, 3:] = 100 * torch.randn(1, 2, 16)
+    assert torch.allclose(layer(x, padding)[:, :3], layer(changed, padding)[:, :3], atol=1e-5)
+
+
+def test_masked_mse_reads_only_the_real_positions():
+    prediction, target = torch.zeros(1, 4, 2), torch.tensor([[[1.0, 1.0], [1.0, 1.0], [9.0, 9.0], [9.0, 9.0]]])
+    assert masked_mse(prediction, target, torch.tensor([[True, True, False, False]])).item() == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# LoRA-MDM
+# ---------------------------------------------------------------------------------------------
+
+def test_lora_starts_as_the_base_map_and_merges_to_the_same_outputs():
+    torch.manual_seed(0)
+    base = torch.nn.Linear(8, 6)
+    lora = LoRALinear(base, rank=5, alpha=5.0)
+    x = torch.randn(4, 8)
+    assert torch.equal(lora(x), base(x))                                   # B = 0
+    torch.nn.init.normal_(lora.up.weight)
+    assert not torch.allclose(lora(x), base(x))
+    assert torch.allclose(lora.merged()(x), lora(x), atol=1e-5)
+    assert not base.weight.requires_grad and lora.up.weight.requires_grad
+
+
+def test_lora_mdm_with_zero_adapters_and_no_prefix_is_its_prior():
+    torch.manual_seed(0)
+    model = LoRAMDM(LORA_MDM).eval()
+    x_t, t, _, valid = inputs(channels=67)
+    text = torch.randn(3, LORA_MDM.text_dim)
+    before = model.mdm(x_t, t, text, valid)
+    model.add_adapters()
+    assert torch.equal(model.mdm(x_t, t, text, valid), before)
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    assert trainable and all(".down." in n or ".up." in n or n.startswith("mdm.prefix") for n in trainable)
+    pooled = torch.randn(3, 2, LORA_MDM.segments, LORA_MDM.video_dim)
+    assert torch.equal(model.mdm(x_t, t, text, valid, pooled, torch.zeros(3, dtype=torch.bool)), before)  # prefix off
+    assert not torch.allclose(model.mdm(x_t, t, text, valid, pooled, torch.ones(3, dtype=torch.bool)), before)
+
+
+def test_merging_lora_keeps_the_model_s_outputs():
+    torch.manual_seed(0)
+    model = LoRAMDM(LORA_MDM).eval()
+    add_lora(model.mdm, 5, 5.0)
+    for name, p in model.named_parameters():
+        if name.endswith("up.weight"):
+            torch.nn.init.normal_(p, std=0.1)
+    x_t, t, _, valid = inputs(channels=67)
+    text = torch.randn(3, LORA_MDM.text_dim)
+    before = model.mdm(x_t, t, text, valid)
+    merge_lora(model.mdm)
+    assert not any(isinstance(m, LoRALinear) for m in model.modules())
+    assert torch.allclose(model.mdm(x_t, t, text, valid), before, atol=1e-5)
+
+
+def test_pool_reference_averages_spans_and_refuses_short_references():
+    features = np.arange(2 * 8 * 3, dtype=np.float32).reshape(2, 8, 3)
+    pooled = pool_reference(features, 4)
+    assert pooled.shape == (2, 4, 3) and torch.allclose(pooled[0, 0], torch.from_numpy(features[0, :2].mean(0)))
+    with pytest.raises(ValueError, match="steps >= 4"):
+        pool_reference(features[:, :3], 4)
+
+
+def test_the_curriculum_goes_text_then_mixed_then_video():
+    assert [phase(s, 9) for s in (0, 2, 3, 5, 6, 8)] == ["text", "text", "mixed", "mixed", "video", "video"]
+    assert styled_caption("A person walks.", "Chicken") == "A person walks in the Chicken style."
+
+
+def test_lora_mdm_trains_keeps_its_prior_frozen_and_samples(tmp_path):
+    data = token_data()
+    features = video_features(data)
+    model, report = train_lora_mdm(LORA_MDM, data, features, HashEncoder(dim=12), tmp_path / "text", tmp_path / "run")
+    prior = torch.load(tmp_path / "run" / "prior.pt", weights_only=False)["ema"]
+    state = model.mdm.state_dict()
+    for name, value in prior.items():  # every prior weight, now the LoRA's base, unchanged
+        key = name if name in state else name.replace("attention.query.", "attention.query.base.").replace(
+            "attention.key.", "attention.key.base.").replace("attention.value.", "attention.value.base.").replace(
+            "attention.out.", "attention.out.base.")
+        if not name.startswith("prefix"):
+            assert torch.equal(state[key], value), name
+    assert any(not torch.equal(state[n], prior[n]) for n in prior if n.startswith("prefix"))  # the projection trained
+    assert report["trainable_adaptor_parameters"] > 0
+    loaded = load_lora_mdm(tmp_path / "run" / "adaptor.pt")
+    text = torch.randn(2, 12)
+    references = [features[data.style["train"][0].id], None]
+    out = loaded.generate_from_references(text, references, [5, 3], Guidance("2way", 2.5), generator=torch.Generator().manual_seed(0))
+    assert [tuple(o.shape) for o in out] == [(20, 67), (12, 67)] and all(torch.isfinite(o).all() for o in out)
+    unmerged = model.generate_from_references(text, references, [5, 3], Guidance("2way", 2.5), generator=torch.Generator().manual_seed(0))
+    assert all(torch.allclose(a, b, atol=1e-4) for a, b in zip(out, unmerged))  # merged = unmerged, sampled
+
+
+# ---------------------------------------------------------------------------------------------
+# SMooDi
+# ---------------------------------------------------------------------------------------------
+
+def smoodi(seed=0):
+    torch.manual_seed(seed)
+    return SMooDi(SMOODI.__class__(**{**SMOODI.__dict__, "token_dim": 16, "video_latent_dim": 16, "text_dim": 12}),
+                  DualAE(DUALAE)).eval()
+
+
+def test_smoodi_with_a_zero_controlnet_is_its_prior_whatever_the_style():
+    model = smoodi()
+    z_t, t, text, valid = inputs()
+    before = model(z_t, t, text, valid)
+    model.add_adaptor()
+    style = torch.randn(3, model.config.width)
+    assert torch.equal(model(z_t, t, text, valid, style), before)
+    assert not any(p.requires_grad for p in model.prior.parameters())
+    assert not any(p.requires_grad for p in model.dualae.parameters())
+    for zero in model.adaptor.zero:  # a trained adaptor moves the prior's output
+        torch.nn.init.normal_(zero.weight, std=0.1)
+    assert not torch.allclose(model(z_t, t, text, valid, style), before)
+
+
+def test_the_controlnet_copy_starts_from_the_prior_s_weights():
+    model = smoodi()
+    model.add_adaptor()
+    copy, prior = model.adaptor.copy.state_dict(), model.prior.state_dict()
+    assert all(torch.equal(value, prior[name]) for name, value in copy.items())
+
+
+def test_shuffle_spans_permutes_within_spans_and_keeps_the_rest():
+    latent = torch.arange(10.0)[None].repeat(2, 1)
+    shuffled = shuffle_spans(latent, 9, 4, torch.Generator().manual_seed(0))
+    assert sorted(shuffled[0, :4].tolist()) == [0, 1, 2, 3] and sorted(shuffled[0, 4:8].tolist()) == [4, 5, 6, 7]
+    assert shuffled[0, 8:].tolist() == [8, 9] and torch.equal(shuffled[0], shuffled[1])
+    assert not torch.equal(shuffled, latent)
+
+
+def test_smoodi_trains_keeps_its_prior_frozen_and_samples(tmp_path):
+    data = token_data()
+    features = video_features(data)
+    torch.manual_seed(0)
+    model, report = train_smoodi(SMOODI, DualAE(DUALAE), data, features, tmp_path / "run", tmp_path / "stage1.pt")
+    prior = torch.load(tmp_path / "run" / "prior.pt", weights_only=False)["ema"]
+    assert all(torch.equal(model.prior.state_dict()[n], v) for n, v in prior.items())
+    assert any(zero.weight.abs().sum() > 0 for zero in model.adaptor.zero)      # the ControlNet learned something
+    assert report["trainable_adaptor_parameters"] > 0
+    loaded = load_smoodi(tmp_path / "run" / "adaptor.pt")
+    text = torch.randn(2, 12)
+    guidance = Guidance(SMOODI_GUIDANCE, SMOODI.s_text, SMOODI.s_style)
+    references = [features[data.style["train"][0].id], None]
+    out = loaded.generate_from_references(text, references, [5, 3], guidance, generator=torch.Generator().manual_seed(0))
+    assert [tuple(o.shape) for o in out] == [(20, 67), (12, 67)] and all(torch.isfinite(o).all() for o in out)
+    again = loaded.generate_from_references(text, references, [5, 3], guidance, generator=torch.Generator().manual_seed(0))
+    assert all(torch.equal(a, b) for a, b in zip(out, again))                   # seeded: the same samples
+
+
+def test_the_user_sampler_hands_a_baseline_its_references_features():
+    from minivista.sampling import StyleReference, generate_features
+    model = smoodi()
+    model.add_adaptor()
+    reference = StyleReference("A", "s0", np.random.default_rng(0).standard_normal((2, 12, DUALAE.video_dim)).astype(np.float32))
+    out = generate_features(model, HashEncoder(dim=12), ["a person walks", "someone jogs"], [reference, None], [40, 48],
+                            Guidance(SMOODI_GUIDANCE, 7.5, 1.5), seed=0)
+    assert [tuple(o.shape) for o in out] == [(40, 67), (48, 67)]
+    with pytest.raises(ValueError, match="length"):
+        generate_features(model, HashEncoder(dim=12), ["a person walks"], [None], [42], Guidance("2way", 2.5), seed=0)
