@@ -305,7 +305,7 @@ SAMPLING_COST = 16
 CLASSIFIER_COST = 40
 PASS1_COST = 0.3  # a step of pass 1 alone, in full steps (0.37 s against 1.14 s with the cycle half the time)
 MEAN_POOLING_DUALAE = "mean pooling DualAE"
-BASELINE_COST = 0.15  # a baseline's step (prior or adaptor, batch 32), in full Stage 2 steps
+BASELINE_COST = 0.4  # a baseline's step in full Stage 2 steps: 0.2-0.6 (prior, adaptor) by benchmarks/bench_baselines.py
 
 
 def sampling_cost(unit: tuple) -> float:
