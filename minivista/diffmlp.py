@@ -21,10 +21,8 @@ from einops import repeat
 from torch import nn
 
 from .adaln import ContentBlock, DualAdaLNBlock, FinalLayer, style_weights
-from .diffusion import DiffusionConfig, GaussianDiffusion
+from .diffusion import X0_CLIP, DiffusionConfig, GaussianDiffusion
 from .guidance import Guidance, guided_epsilon
-
-X0_CLIP = 10.0  # |x̂_0| bound in normalised latent units: x̂_0 from ε̂ explodes where ᾱ_t is tiny
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,11 @@ from typing import Callable
 import numpy as np
 import torch
 
+# |x̂_0| bound in normalised latent units. x̂_0 = (x_t - sqrt(1 - ᾱ_t) ε̂) / sqrt(ᾱ_t) explodes where ᾱ_t
+# is tiny: at the sampler's first respaced step (ᾱ 2.4e-9, the next 9.7e-4) an error in ε̂ reaches
+# x_{t-1} multiplied by sqrt(9.7e-4 / 2.4e-9) = 632, so every ε-predicting sampler here clips x̂_0.
+X0_CLIP = 10.0
+
 
 @dataclass(frozen=True)
 class DiffusionConfig:
@@ -38,16 +43,26 @@ def cosine_alpha_bar(steps: int, offset: float = 0.008, max_beta: float = 0.999)
     return np.cumprod(1 - betas)
 
 
+def scaled_linear_alpha_bar(steps: int, beta_start: float, beta_end: float) -> np.ndarray:
+    """ᾱ_t of MLD's (and Stable Diffusion's) "scaled linear" schedule: sqrt(β_t) linear from sqrt(β_start) to
+    sqrt(β_end). It never reaches pure noise (ᾱ_T = 0.0047 for 0.00085..0.012 over 1000 steps), so x̂_0
+    from ε̂ is at most sqrt((1 - ᾱ_T) / ᾱ_T) = 15 times the error of ε̂, where the cosine's last step gives 2e4."""
+    return np.cumprod(1 - np.linspace(math.sqrt(beta_start), math.sqrt(beta_end), steps) ** 2)
+
+
 class GaussianDiffusion:
     """The schedule's tensors and the three things done with them: noise, train, sample.
 
     `timesteps[i]` is the training-time index of the i-th visited level (all of them when not
-    respaced); the network is always called with those training indices.
+    respaced); the network is always called with those training indices. `alpha_bar` replaces the
+    cosine schedule by another one's ᾱ over all `train_steps` levels.
     """
 
-    def __init__(self, config: DiffusionConfig | None = None, respaced: bool = False):
+    def __init__(self, config: DiffusionConfig | None = None, respaced: bool = False, alpha_bar: np.ndarray | None = None):
         self.config = c = config or DiffusionConfig()
-        full = cosine_alpha_bar(c.train_steps, c.cosine_offset, c.max_beta)
+        full = cosine_alpha_bar(c.train_steps, c.cosine_offset, c.max_beta) if alpha_bar is None else np.asarray(alpha_bar, np.float64)
+        if len(full) != c.train_steps:
+            raise ValueError(f"alpha_bar has {len(full)} levels, the config trains {c.train_steps}")
         if respaced:
             if not 1 <= c.sample_steps <= c.train_steps:
                 raise ValueError(f"sample_steps must be in 1..{c.train_steps}, got {c.sample_steps}")

@@ -26,6 +26,18 @@ PAPER_TABLE1 = {"SMooDi": (68.1, 9.74, 48.0, 75.0, 0.80), "LoRA-MDM": (55.3, 12.
 PAPER_COLUMNS = (("styled_sra", True), ("styled_fid", False), ("transfer_sra", True), ("transfer_rp3", True), ("base_fid", False))
 
 
+def verdict(higher: dict, lower: dict, key: str) -> str:
+    """Whether Table 1 row `higher` is above row `lower` on `key`, read by their 95% intervals: "holds"
+    where they separate that way, "reversed" where they separate the other way, "undecided" where they
+    overlap. An interval of zero width (its seeds agreed exactly, as two seeds of 96 prompts can) or
+    none (one seed) does not measure its spread, so it decides nothing."""
+    spreads = [row.get(f"{key}_interval") for row in (higher, lower)]
+    if any(spread is None or not np.isfinite(spread) or spread == 0 for spread in spreads):
+        return "undecided (an interval of zero width or none: its spread is not measured)"
+    (high_low, high_high), (low_low, low_high) = ((row[key] - spread, row[key] + spread) for row, spread in zip((higher, lower), spreads))
+    return "holds" if high_low > low_high else "reversed" if high_high < low_low else "undecided (the intervals overlap)"
+
+
 def versions() -> dict:
     import numpy
     out = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}

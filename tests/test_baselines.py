@@ -6,10 +6,11 @@ import pytest
 import torch
 from helpers import DUALAE, clips
 
-from minivista.baselines.denoiser import EncoderLayer, masked_mse
+from minivista.baselines.denoiser import EncoderLayer, guided_sample, masked_mse
 from minivista.baselines.lora_mdm import (LORA_MDM_PRESETS, LoRALinear, LoRAMDM, add_lora, load_lora_mdm, merge_lora, phase,
                                           pool_reference, styled_caption, train_lora_mdm)
 from minivista.baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, SMooDi, load_smoodi, shuffle_spans, train_smoodi
+from minivista.diffusion import X0_CLIP, DiffusionConfig, GaussianDiffusion
 from minivista.dualae import DualAE
 from minivista.guidance import Guidance
 from minivista.motion import Normalizer
@@ -58,6 +59,15 @@ def test_padded_positions_change_nothing_at_the_real_ones():
 def test_masked_mse_reads_only_the_real_positions():
     prediction, target = torch.zeros(1, 4, 2), torch.tensor([[[1.0, 1.0], [1.0, 1.0], [9.0, 9.0], [9.0, 9.0]]])
     assert masked_mse(prediction, target, torch.tensor([[True, True, False, False]])).item() == pytest.approx(1.0)
+
+
+def test_the_guided_sampler_clips_x0_so_one_bad_first_step_cannot_blow_up():
+    """ε̂ = 0 is off by about x_T at the first step, where sqrt(ᾱ) is 5e-5: unclipped, x̂_0 ~ 2e4."""
+    schedule = GaussianDiffusion(DiffusionConfig(sample_steps=10), respaced=True)
+    x = guided_sample(lambda x_t, t, branches: {branch: torch.zeros_like(x_t) for branch in branches}, Guidance("2way", 2.5),
+                      schedule, (4, 6, 3), predicts_x0=False, generator=torch.Generator().manual_seed(0))
+    unclipped = schedule.predict_x0(torch.ones(1), torch.tensor([len(schedule) - 1]), torch.zeros(1))
+    assert unclipped.item() > 1e4 and x.abs().max().item() <= X0_CLIP + 1e-4
 
 
 # ---------------------------------------------------------------------------------------------

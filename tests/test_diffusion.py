@@ -6,13 +6,24 @@ import numpy as np
 import pytest
 import torch
 
-from minivista.diffusion import DiffusionConfig, GaussianDiffusion, cosine_alpha_bar
+from minivista.diffusion import DiffusionConfig, GaussianDiffusion, cosine_alpha_bar, scaled_linear_alpha_bar
 
 
 def test_cosine_schedule_endpoints_and_monotone():
     alpha_bar = cosine_alpha_bar(1000)
     assert alpha_bar[0] > 0.9999 and alpha_bar[-1] < 1e-4
     assert np.all(np.diff(alpha_bar) < 0)
+
+
+def test_mld_s_scaled_linear_schedule_stops_short_of_pure_noise_and_respaces_like_the_cosine():
+    alpha_bar = scaled_linear_alpha_bar(1000, 0.00085, 0.012)
+    assert alpha_bar[0] == pytest.approx(1 - 0.00085) and 1 - alpha_bar[-1] / alpha_bar[-2] == pytest.approx(0.012)
+    assert 0.004 < alpha_bar[-1] < 0.005 and np.all(np.diff(alpha_bar) < 0)   # ᾱ_T 0.0047: x_T keeps a trace of x_0
+    respaced = GaussianDiffusion(DiffusionConfig(sample_steps=50), respaced=True, alpha_bar=alpha_bar)
+    assert np.allclose(respaced.alpha_bar.numpy(), alpha_bar[respaced.timesteps.numpy()])
+    assert np.allclose(respaced.train_alpha_bar.numpy(), alpha_bar)
+    with pytest.raises(ValueError, match="levels"):
+        GaussianDiffusion(DiffusionConfig(train_steps=100), alpha_bar=alpha_bar)
 
 
 def test_q_sample_has_the_closed_form_statistics():

@@ -273,3 +273,15 @@ def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_o
         torch.set_num_threads(before)
 
 
+
+
+def test_a_claim_holds_only_where_the_intervals_separate():
+    from minivista.report import verdict
+
+    def row(value, spread):
+        return {"sra": value, "sra_interval": spread}
+    assert verdict(row(0.8, 0.05), row(0.6, 0.05), "sra") == "holds"
+    assert verdict(row(0.6, 0.05), row(0.8, 0.05), "sra") == "reversed"
+    assert verdict(row(0.7, 0.05), row(0.65, 0.05), "sra").startswith("undecided (the intervals overlap")
+    assert verdict(row(0.9, 0.0), row(0.1, 0.05), "sra").startswith("undecided (an interval of zero width")
+    assert verdict(row(0.9, float("nan")), row(0.1, 0.05), "sra").startswith("undecided")

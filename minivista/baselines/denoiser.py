@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
-from ..diffusion import DiffusionConfig, GaussianDiffusion
+from ..diffusion import X0_CLIP, DiffusionConfig, GaussianDiffusion
 from ..guidance import Guidance, combine
 from ..training import TrainConfig, load_checkpoint
 
@@ -135,14 +135,16 @@ def guided_sample(predict: Callable[[torch.Tensor, torch.Tensor, tuple], dict], 
                   shape: tuple, predicts_x0: bool, temperature: float = 1.0, generator: torch.Generator | None = None,
                   device="cpu") -> torch.Tensor:
     """Sample (B, L, C) with guidance. predict(x_t (B, L, C), t (B,), branches) -> {branch: prediction}
-    evaluates every branch of the guidance at once; the blend is x̂_0 (predicts_x0) or ε̂."""
+    evaluates every branch of the guidance at once; the blend is x̂_0 (predicts_x0) or ε̂. x̂_0 is
+    clipped to ±X0_CLIP as in VISTA's sampler: unclipped, SMooDi's first step alone sent its tokens
+    tens of standard deviations out of range (docs/baselines.md)."""
     def epsilon(x_t, t):
         blended = combine(guidance, predict(x_t, t, guidance.branches))
         return schedule.epsilon_from_x0(x_t, t, blended) if predicts_x0 else blended
     # fp32 whatever the caller's autocast: bf16 made these small transformers 2-2.6x slower on this
     # repository's CPU (a forward of MDM's 192 x 160 frames 0.9 s against 1.8-2.0 s), unlike VISTA.
     with torch.autocast(torch.device(device).type, enabled=False):
-        return schedule.sample(epsilon, shape, temperature, generator, device)
+        return schedule.sample(epsilon, shape, temperature, generator, device, X0_CLIP)
 
 
 def valid_positions(lengths, device) -> torch.Tensor:

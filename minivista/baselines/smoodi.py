@@ -25,6 +25,13 @@ Training (the prior frozen): style-set clips denoised with their caption and the
 preservation: content clips denoised with their caption and the null style, weight 1, so that
 with no style the adapted model still behaves as the prior. The null style is a zero embedding.
 
+Noise schedule: MLD's scaled-linear one (β from 0.00085 to 0.012 over 1000 levels), not the cosine
+of VISTA and MDM. Its last level keeps a trace of the signal (ᾱ_T = 0.0047), so x̂_0 recovered from
+ε̂ is never more than 15 times ε̂'s error; on the cosine's last level (ᾱ 2.4e-9) that factor is 2e4,
+and this ε-predicting transformer, trained 1500 steps, sampled tokens of five times the training
+tokens' spread (docs/baselines.md). SMooDi samples with DDIM (η = 0); here the project's ancestral
+sampler visits the same 50 levels.
+
 Sampling uses SMooDi's decomposed guidance (`guidance.py`, "3way-text-first"):
 
     ε = ε(∅, ∅) + s_text · (ε(c, ∅) − ε(∅, ∅)) + s_style · (ε(c, s) − ε(c, ∅)),   s_text 7.5, s_style 1.5.
@@ -46,7 +53,7 @@ from einops import rearrange
 from torch import nn
 
 from ..adaln import zero_linear
-from ..diffusion import DiffusionConfig, GaussianDiffusion
+from ..diffusion import DiffusionConfig, GaussianDiffusion, scaled_linear_alpha_bar
 from ..dualae import DOWNSAMPLE, DualAE
 from ..guidance import Guidance
 from ..tokens import TokenData, collate
@@ -60,10 +67,10 @@ class SMooDiConfig:
     token_dim: int = 128               # C, the DualAE's motion latent per token
     video_latent_dim: int = 128        # channels of the DualAE's video latent (the style encoder's input)
     text_dim: int = 384                # the frozen text encoder's output
-    width: int = 128                   # transformer width (MLD: 256)
+    width: int = 256                   # transformer width, MLD's (at 128 it could not carry z_t through: docs/baselines.md)
     depth: int = 5                     # skip-transformer layers, odd: 2 input, 1 middle, 2 output (MLD: 9)
     heads: int = 4                     # attention heads
-    ff: int = 256                      # feed-forward width (MLD: 1024)
+    ff: int = 512                      # feed-forward width (MLD: 1024)
     dropout: float = 0.1
     style_depth: int = 2               # style encoder layers
     shuffle_span: int = 4              # latent steps (16 frames) within which the reference is shuffled
@@ -72,6 +79,8 @@ class SMooDiConfig:
     prior_weight: float = 1.0          # of the content prior's preservation
     s_text: float = 7.5                # SMooDi's guidance_scale
     s_style: float = 1.5               # SMooDi's guidance_scale_style
+    beta_start: float = 0.00085        # MLD's scaled-linear noise schedule: β at the first level
+    beta_end: float = 0.012            # and at the last (the cosine's tiny last ᾱ broke ε-prediction here)
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500, lr=4e-4, ema_decay=0.995))
     adaptor_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=600, lr=4e-4, ema_decay=0.99))
     batch: int = 16                    # clips per batch (content and style alike)
@@ -91,6 +100,12 @@ SMOODI_PRESETS = {
 }
 
 SMOODI_GUIDANCE = "3way-text-first"
+
+
+def mld_schedule(config: SMooDiConfig, respaced: bool = False) -> GaussianDiffusion:
+    """The project's DDPM on MLD's scaled-linear ᾱ (SMooDi samples it with DDIM, η = 0; here the shared ancestral sampler)."""
+    return GaussianDiffusion(config.diffusion, respaced,
+                             scaled_linear_alpha_bar(config.diffusion.train_steps, config.beta_start, config.beta_end))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -240,7 +255,7 @@ class SMooDi(nn.Module):
         if given:
             cpu = torch.Generator().manual_seed(int(torch.randint(2**31, (1,), generator=generator, device=device)))
             embedding[given] = self.style_embedding([self.video_latent(references[b]) for b in given], cpu)
-        schedule = GaussianDiffusion(self.config.diffusion, respaced=True)
+        schedule = mld_schedule(self.config, respaced=True)
 
         def predict(z_t, t, branches):
             count = len(branches)
@@ -274,7 +289,7 @@ def train_smoodi(config: SMooDiConfig, dualae: DualAE, data: TokenData, features
                      text_dim=data.content["train"][0].text.shape[1])
     run_config = {"smoodi": json.loads(json.dumps(asdict(replace(config, prior_train=None, adaptor_train=None)))),
                   "dualae": json.loads(json.dumps(asdict(dualae.config))), "stage1_checkpoint": str(stage1_checkpoint)}
-    diffusion = GaussianDiffusion(config.diffusion)
+    diffusion = mld_schedule(config)
     content, style = data.content["train"], data.style["train"]
     generator = torch.Generator(device)
     torch.manual_seed(seed)
