@@ -136,8 +136,8 @@ def guided_sample(predict: Callable[[torch.Tensor, torch.Tensor, tuple], dict], 
                   device="cpu") -> torch.Tensor:
     """Sample (B, L, C) with guidance. predict(x_t (B, L, C), t (B,), branches) -> {branch: prediction}
     evaluates every branch of the guidance at once; the blend is x̂_0 (predicts_x0) or ε̂. x̂_0 is
-    clipped to ±X0_CLIP as in VISTA's sampler: unclipped, SMooDi's first step alone sent its tokens
-    tens of standard deviations out of range (docs/baselines.md)."""
+    clipped to ±X0_CLIP as in VISTA's sampler: unclipped, SMooDi's motions (on the cosine schedule)
+    ended 144 m on average from their truths (docs/baselines.md)."""
     def epsilon(x_t, t):
         blended = combine(guidance, predict(x_t, t, guidance.branches))
         return schedule.epsilon_from_x0(x_t, t, blended) if predicts_x0 else blended
