@@ -273,8 +273,6 @@ def test_the_classifier_job_makes_the_tokens_on_the_workers_threads_and_trains_o
         torch.set_num_threads(before)
 
 
-
-
 def test_a_claim_holds_only_where_the_intervals_separate():
     from minivista.report import verdict
 

@@ -30,8 +30,8 @@ of VISTA and MDM. Its last level keeps a trace of the signal (ᾱ_T = 0.0047), s
 ε̂ is never more than 15 times ε̂'s error; on the cosine's last level (ᾱ 2.4e-9) that factor is 2e4.
 At width 128 this prior, on either schedule, could not carry z_t through to ε̂ at high noise and
 sampled tokens 4 to 5 times wider than the training tokens; at MLD's width 256 its ε̂ error
-there is 7 times smaller and the motions are plausible (docs/baselines.md). SMooDi samples with DDIM (η = 0); here the project's ancestral
-sampler visits the same 50 levels.
+there is 7 times smaller and the motions are plausible (docs/baselines.md). SMooDi samples with
+DDIM (η = 0); here the project's ancestral sampler visits the same 50 levels.
 
 Sampling uses SMooDi's decomposed guidance (`guidance.py`, "3way-text-first"):
 
