@@ -172,7 +172,7 @@ def evaluate_command(args) -> dict:
     from .evaluation_protocol import evaluate_model
     from .guidance import Guidance
     from .atomic_io import atomic_write_json, json_ready
-    from .report import table2_row, table2_spearman
+    from .report import flat_evaluation, table2_row, table2_spearman
     from .reproduce import table2_task
 
     scale = get_scale(args.scale, args.seed)
@@ -194,7 +194,8 @@ def evaluate_command(args) -> dict:
     evaluators = pipeline.evaluators(scale, data, config, args.device)
     settings = pipeline.settings(scale, data, config)
     start = time.perf_counter()
-    output = {"method": args.method, "checkpoint": str(checkpoint), "seed": args.seed, "evaluators": evaluators.report}
+    output = {"method": args.method, "checkpoint": str(checkpoint), "seed": args.seed, "date": time.strftime("%Y-%m-%d"),
+              "evaluators": evaluators.report}
     if args.s_style_sweep:
         table2 = []  # Table 2 for this checkpoint, by `reproduce`'s recipe at --s-text
         s_text = 4.5 if args.s_text is None else args.s_text
@@ -211,7 +212,7 @@ def evaluate_command(args) -> dict:
                             default.s_style if args.s_style is None else args.s_style)
         result = evaluate_model(model, settings, guidance, evaluators, text_encoder, data, config, args.seed)
         output.update({"guidance": asdict(guidance), "replications": config.replications,
-                       **{f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}})
+                       **flat_evaluation(result)})
     output["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_json(args.out, json_ready(output))
     print(json.dumps(json_ready({k: v for k, v in output.items() if "per_style" not in k}), indent=1))

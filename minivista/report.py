@@ -6,13 +6,16 @@ the experiment and its report refer to them.
 
 from __future__ import annotations
 
+import json
 import platform
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .evaluation_protocol import table1_row
+from .guidance import Guidance
 from .metrics import spearman
 
 FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
@@ -36,6 +39,29 @@ def verdict(higher: dict, lower: dict, key: str) -> str:
         return "undecided (an interval of zero width or none: its spread is not measured)"
     (high_low, high_high), (low_low, low_high) = ((row[key] - spread, row[key] + spread) for row, spread in zip((higher, lower), spreads))
     return "holds" if high_low > low_high else "reversed" if high_high < low_low else "undecided (the intervals overlap)"
+
+
+def flat_evaluation(result: dict) -> dict:
+    """`evaluate_model`'s {setting: {metric: value}} as the flat "setting/metric" keys of `evaluate`'s JSON."""
+    return {f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}
+
+
+def stored_table1_row(path: Path, run_folder: Path, guidance: Guidance) -> dict | None:
+    """The Table 1 row in `python -m minivista evaluate --out path`, if that file scored the run in
+    `run_folder` (the folder's name carries the scale, the config and the DualAE it read) at
+    `guidance`; else None, and the caller evaluates the run itself."""
+    path, run_folder = Path(path), Path(run_folder)
+    if not path.exists():
+        return None
+    stored = json.loads(path.read_text())
+    if Path(stored.get("checkpoint", "")).parts[-3:] != run_folder.parts[-3:] or stored.get("guidance") != asdict(guidance):
+        return None
+    result: dict = {}
+    for key, value in stored.items():
+        setting, _, metric = key.partition("/")
+        if metric:
+            result.setdefault(setting, {})[metric] = value
+    return table1_row(result)
 
 
 def versions() -> dict:
