@@ -53,7 +53,11 @@ def stored_table1_row(path: Path, run_folder: Path, guidance: Guidance) -> dict 
     path, run_folder = Path(path), Path(run_folder)
     if not path.exists():
         return None
-    stored = json.loads(path.read_text())
+    try:
+        stored = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not an evaluation (not valid JSON: {error}); delete it, or write it again with "
+                         f"python -m minivista evaluate --method <method> --out {path}") from error
     if Path(stored.get("checkpoint", "")).parts[-3:] != run_folder.parts[-3:] or stored.get("guidance") != asdict(guidance):
         return None
     result: dict = {}

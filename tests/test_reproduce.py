@@ -314,3 +314,6 @@ def test_a_stored_evaluation_is_read_back_as_its_table1_row_only_for_the_run_it_
     assert stored_table1_row(path, tmp_path / "ci-seed0" / "runs" / run.name, own) is None  # another scale
     assert stored_table1_row(path, run, Guidance("3way-text-first", 2.5, 1.5)) is None  # other guidance
     assert stored_table1_row(tmp_path / "missing.json", run, own) is None
+    path.write_text('{"method": "smoodi", "checkp')  # cut short
+    with pytest.raises(ValueError, match="not valid JSON.*evaluate"):
+        stored_table1_row(path, run, own)
