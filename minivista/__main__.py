@@ -227,7 +227,7 @@ def reproduce_command(args) -> dict:
     scale = get_scale(args.scale, args.seed)
     pipeline.evaluation_config(scale)  # fails early on a scale without an evaluation preset
     pipeline.features(scale, args.device, progress=True)
-    results = reproduce(scale, args.out, args.device, progress=True, workers=args.workers)
+    results = reproduce(scale, args.out, args.device, progress=True, workers=args.workers, rows=tuple(args.rows))
     print((args.out / "results.md").read_text())
     print(f"results: {args.out / 'results.json'}, {args.out / 'results.md'}, plots in {args.out}")
     return results
@@ -337,6 +337,9 @@ def main(argv=None) -> None:
     reproduce.add_argument("--out", type=Path, default=Path("results"))
     reproduce.add_argument("--workers", type=positive_int, default=None,
                            help="processes that train and sample side by side (default: 2 on a CPU, 1 on a GPU)")
+    reproduce.add_argument("--rows", nargs="+", default=(), metavar="ROW",
+                           help="only these Table 1 rows (e.g. SMooDi LoRA-MDM), trained and sampled into the full run's "
+                                "results.json in --out, once its GT row is reproduced exactly")
     link = commands.add_parser("link-world", help="make a scale's world over real HumanML3D and 100STYLE (links, no copies)")
     link.add_argument("--humanml3d", type=Path, required=True, help="HumanML3D in its layout (new_joint_vecs/, texts/, ...)")
     link.add_argument("--style100", type=Path, required=True, help="SMooDi's 100STYLE release in the same layout")

@@ -151,6 +151,13 @@ def markdown(results: dict) -> str:
               f"min, sampling the finished runs beside it; {processes['workers']} worker processes of {processes['threads_each']} "
               f"threads); each run's "
               f"training when it was made, min: {each}; versions: {results['versions']}", ""]
+    added = results["seconds"].get("added_rows")
+    if added:
+        lines += [f"Rows added later by `reproduce --rows` (sampled after reproducing the GT row above exactly): " +
+                  ", ".join(f"{row} ({entry['date']})" for row, entry in added.items()) +
+                  f". Their own training and sampling took {results['seconds']['added_rows_work'] / 60:.1f} worker-min; the time "
+                  f"budget's target reads the full run's wall time plus that work shared by the {processes['workers']} workers: "
+                  f"{results['targets']['reproduce minutes <= 90']['value']:.1f} min.", ""]
     return "\n".join(lines)
 
 

@@ -33,10 +33,17 @@ holds all of it (`run_schedule`), from Stage 2's training classifier that every 
 last sampling unit: a row's units are sampled as soon as its run and the evaluators are trained,
 so no worker waits idle for the other to finish the last training, and a unit two rows share is
 sampled once (`row_units`).
+
+`reproduce --rows SMooDi LoRA-MDM` trains and samples only those rows (`jobs_for_rows`) and puts them
+into the full run's results.json, but only where this call reproduces that run's GT row and its
+evaluators' accuracy (the same world, DualAE, tokens and evaluators): rows scored by other
+evaluators would not compare. Otherwise they are kept in rows-not-merged.json beside it.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -343,15 +350,45 @@ def reproduction_jobs(scale: Scale, device: str, progress: bool, classifier_thre
     return jobs
 
 
-def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False, workers: int | None = None) -> dict:
+def addable_rows(config) -> tuple[str, ...]:
+    """The Table 1 rows that `reproduce --rows` can sample into a full run's results.json."""
+    return tuple(task[0] for task in evaluation_tasks(config) if not task[0].startswith("s_style="))
+
+
+def jobs_for_rows(jobs: dict[str, Job], config, rows: tuple[str, ...]) -> dict[str, Job]:
+    """The jobs that the Table 1 rows `rows` read (their sampling units, the GT row that checks the
+    stored file, and what those wait on, transitively), in the order of `jobs`."""
+    tasks = {task[0]: task for task in evaluation_tasks(config)}
+    unknown = [row for row in rows if row not in addable_rows(config)]
+    if unknown:
+        raise ValueError(f"reproduce --rows: unknown rows {unknown}; choose from {list(addable_rows(config))}")
+    wanted = ["GT"] + [unit_name(unit) for row in rows for units in row_units(tasks[row]).values() for unit in units]
+    kept: set[str] = set()
+    while wanted:
+        name = wanted.pop()
+        if name not in kept:
+            kept.add(name)
+            wanted.extend(jobs[name].needs)
+    return {name: job for name, job in jobs.items() if name in kept}
+
+
+def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = False, workers: int | None = None,
+              rows: tuple[str, ...] = ()) -> dict:
+    """Train what is missing, sample every row, write results.json, results.md and the plots in `out`.
+    With `rows`, only those Table 1 rows (and what they need) are trained and sampled, and they are
+    merged into `out`/results.json of a full run, after its GT row is reproduced exactly (`add_rows`)."""
     start = time.perf_counter()
     config = evaluation_config(scale)
     workers = workers or default_workers(device)
     threads = max(1, torch.get_num_threads() // workers) if workers > 1 else None
     plan = run_plan(scale)
-    pipeline.dualae(scale, device)  # the default DualAE (trained here if missing), before workers read it
     jobs = reproduction_jobs(scale, device, progress and workers == 1,  # one bar at a time
                              classifier_threads=torch.get_num_threads())
+    processes = {"workers": workers, "threads_each": threads or torch.get_num_threads()}
+    if rows:  # refuse unknown rows, a missing full run or one of other settings early, before hours of training
+        jobs, stored = jobs_for_rows(jobs, config, rows), stored_reproduction(out / "results.json")
+        refuse_other_reproductions(stored, reproduction_settings(scale, processes))
+    pipeline.dualae(scale, device)  # the default DualAE (trained here if missing), before workers read it
 
     def report(name, seconds):
         if progress:
@@ -361,37 +398,14 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
             if workers > 1 else None)
     scheduled = time.perf_counter() - start
     with pool or nullcontext():
-        done, finished_at = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
-    training_jobs = [MEAN_POOLING_DUALAE, *plan, *BASELINE_ROWS] + ([TRUNK] if TRUNK in jobs else [])
-    run_seconds = {name: seconds for job in training_jobs for name, seconds in done[job].items()}
-    evaluations = {"GT": done["GT"]["scores"]}
-    for task in evaluation_tasks(config):
-        evaluations[task[0]] = {setting: summarise([done[unit_name(unit)] for unit in units])
-                                for setting, units in row_units(task).items()}
-    recommended = done[RECOMMENDED_ROW]
-    evaluations[RECOMMENDED_ROW] = {setting: summarise(runs) for setting, runs in recommended["runs"].items()}
-    table2 = [table2_row(s_style, evaluations.pop(f"s_style={s_style:g}")) for s_style in TABLE2_STYLE_SCALES]
-    table1 = {name: table1_row(result) for name, result in evaluations.items()}
-    table1[RECOMMENDED_ROW]["guidance"] = recommended["guidance"]
-    for name, scores in done["GT"]["scores"].items():
-        if name in ("styled", "transfer", "base"):
-            table1["GT"][f"{name}_fid_floor"] = scores["fid_split_half"]
-    report_of_evaluators = done["evaluators"]["report"]
-    seconds = {"training": round(scheduled + max(finished_at[job] for job in training_jobs), 1),
-               "total": round(time.perf_counter() - start, 1), "each_run_when_trained": run_seconds,
-               "evaluators_in_this_call": done["evaluators"]["seconds"]}
-    results = {
-        "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(), "date": time.strftime("%Y-%m-%d"),
-        "samples": done["GT"]["samples"], "replications": {"table1": config.replications, "sweeps": config.sweep_replications},
-        "steps": {"VISTA": plan["VISTA"].config.train.steps, "content_first": plan["VISTA"].config.content_first_steps,
-                  "ablations_after_content_first": pipeline.ablation_steps(scale)},
-        "recommended": {"guidance": recommended["guidance"], "chosen_on": "transfer_val (highest joint)",
-                        "candidates": recommended["selection"]},
-        "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,
-        "targets": targets(table1, table2, report_of_evaluators, seconds), "versions": versions(),
-        "processes": {"workers": workers, "threads_each": threads or torch.get_num_threads()},
-        "seconds": seconds, "config": asdict(config),
-    }
+        done, finished_at, ran = run_schedule(jobs, pool, workers, on_done=lambda name, seconds: report(name, scheduled + seconds))
+    if rows:
+        results = add_rows(stored, scale, rows, done, ran, round(time.perf_counter() - start, 1), out)
+    else:
+        training_jobs = [MEAN_POOLING_DUALAE, *plan, *BASELINE_ROWS] + ([TRUNK] if TRUNK in jobs else [])
+        seconds = {"training": round(scheduled + max(finished_at[job] for job in training_jobs), 1),
+                   "total": round(time.perf_counter() - start, 1), "evaluators_in_this_call": done["evaluators"]["seconds"]}
+        results = full_results(scale, device, done, processes, seconds)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "results.json", json_ready(results))
     atomic_write_text(out / "results.md", markdown(results))
@@ -399,12 +413,151 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     return results
 
 
+def sampled_rows(config, done: dict, rows) -> dict:
+    """Each named row's evaluation ({setting: summary over its seeds}) from the finished sampling units."""
+    return {task[0]: {setting: summarise([done[unit_name(unit)] for unit in units]) for setting, units in row_units(task).items()}
+            for task in evaluation_tasks(config) if task[0] in rows}
+
+
+def trained_seconds(scale: Scale, done: dict) -> dict[str, float]:
+    """Training seconds of every run among the finished jobs, by run name (its trunk's included)."""
+    training_jobs = [MEAN_POOLING_DUALAE, TRUNK, *run_plan(scale), *BASELINE_ROWS]
+    return {name: seconds for job in training_jobs if job in done for name, seconds in done[job].items()}
+
+
+def ground_truth_row(done: dict) -> dict:
+    """The GT row: its Table 1 keys, and each setting's split-half FID of the real motions (the floor)."""
+    scores = done["GT"]["scores"]
+    row = table1_row(scores)
+    row.update({f"{name}_fid_floor": scores[name]["fid_split_half"] for name in ("styled", "transfer", "base") if name in scores})
+    return row
+
+
+def full_results(scale: Scale, device: str, done: dict, processes: dict, seconds: dict) -> dict:
+    """results.json of a full reproduction, from every finished job."""
+    config, plan = evaluation_config(scale), run_plan(scale)
+    evaluations = {"GT": done["GT"]["scores"]}
+    evaluations.update(sampled_rows(config, done, [task[0] for task in evaluation_tasks(config)]))
+    recommended = done[RECOMMENDED_ROW]
+    evaluations[RECOMMENDED_ROW] = {setting: summarise(runs) for setting, runs in recommended["runs"].items()}
+    table2 = [table2_row(s_style, evaluations.pop(f"s_style={s_style:g}")) for s_style in TABLE2_STYLE_SCALES]
+    table1 = {name: table1_row(result) for name, result in evaluations.items()}
+    table1["GT"] = ground_truth_row(done)
+    table1[RECOMMENDED_ROW]["guidance"] = recommended["guidance"]
+    report_of_evaluators = done["evaluators"]["report"]
+    seconds = {**seconds, "each_run_when_trained": trained_seconds(scale, done)}
+    return {
+        "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(),
+        "date": time.strftime("%Y-%m-%d"),
+        "samples": done["GT"]["samples"], "replications": {"table1": config.replications, "sweeps": config.sweep_replications},
+        "steps": steps_of(plan, scale),
+        "recommended": {"guidance": recommended["guidance"], "chosen_on": "transfer_val (highest joint)",
+                        "candidates": recommended["selection"]},
+        "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,
+        "targets": targets(table1, table2, report_of_evaluators, seconds["total"] / 60), "versions": versions(),
+        "processes": processes, "seconds": seconds, "config": asdict(config),
+    }
+
+
+def steps_of(plan: dict[str, PlannedRun], scale: Scale) -> dict:
+    return {"VISTA": plan["VISTA"].config.train.steps, "content_first": plan["VISTA"].config.content_first_steps,
+            "ablations_after_content_first": pipeline.ablation_steps(scale)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Rows added to a full run's results.json (reproduce --rows)
+# ---------------------------------------------------------------------------------------------
+
+def stored_reproduction(path: Path) -> dict:
+    """A full reproduction's results.json, which `reproduce --rows` adds rows to."""
+    if not path.exists():
+        raise FileNotFoundError(f"reproduce --rows adds rows to a full reproduction's {path}, and there is none: "
+                                f"run python -m minivista reproduce --out {path.parent} without --rows first")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a reproduction's results (not valid JSON: {error}); run python -m minivista reproduce "
+                         f"--out {path.parent} without --rows to write it again") from error
+
+
+def reproduction_settings(scale: Scale, processes: dict) -> dict:
+    """What a full run's results.json records of the settings its rows were made with."""
+    config = evaluation_config(scale)
+    return json_ready({"scale": scale.name, "seed": scale.seed, "config": asdict(config), "steps": steps_of(run_plan(scale), scale),
+                       "processes": processes})
+
+
+def differences_from_stored(stored: dict, current: dict) -> list[str]:
+    """What of the stored run differs from this call's (empty: the same reproduction). The GT row and the
+    evaluators' own accuracy reproduce only from the same world, DualAE, tokens and evaluators."""
+    found = []
+    for key, value in current.items():
+        if key == "GT":
+            row, before = value, stored["table1"].get("GT", {})
+            if set(row) != set(before) or not all(row[k] == before[k] if row[k] is None or before[k] is None
+                                                  else math.isclose(row[k], before[k], rel_tol=1e-9, abs_tol=1e-12) for k in row):
+                found.append("the GT row (another world, DualAE or evaluator)")
+        elif stored.get(key) != value:
+            found.append(f"{key}: stored {stored.get(key)!r}, now {value!r}")
+    return found
+
+
+def refuse_other_reproductions(stored: dict, current: dict, kept: str = "") -> None:
+    differences = differences_from_stored(stored, current)
+    if differences:
+        raise ValueError("reproduce --rows: this call does not reproduce the stored results (" + "; ".join(differences) +
+                         "), so its rows would not compare with the stored ones; run python -m minivista reproduce without "
+                         "--rows" + kept)
+
+
+def add_rows(stored: dict, scale: Scale, rows: tuple[str, ...], done: dict, ran: dict, wall_seconds: float, out: Path) -> dict:
+    """`stored` (a full run's results) with the Table 1 rows `rows` sampled in this call put in or
+    replaced, after checking that this call reproduced the stored run's GT row and its evaluators'
+    accuracy (else its rows go to `out`/rows-not-merged.json, so the sampling is not lost). The
+    targets are read again; the time budget's with the added rows' own work shared by the workers."""
+    config = evaluation_config(scale)
+    evaluations, before = sampled_rows(config, done, rows), set(stored["table1"])
+    own_truth = json_ready({"evaluators": done["evaluators"]["report"], "GT": ground_truth_row(done)})
+    if differences_from_stored(stored, own_truth):  # keep what was sampled beside this call's own GT row, then refuse
+        atomic_write_json(out / "rows-not-merged.json", json_ready({
+            "date": time.strftime("%Y-%m-%d"), "why": differences_from_stored(stored, own_truth), **own_truth,
+            "table1": {row: table1_row(result) for row, result in evaluations.items()}, "details": evaluations}))
+        refuse_other_reproductions(stored, own_truth, f"; its rows and its own GT row are in {out / 'rows-not-merged.json'}")
+    stored["details"].update(json_ready(evaluations))
+    added = {row: json_ready(table1_row(result)) for row, result in evaluations.items()}
+    order = ["GT"] + list(addable_rows(config)) + [RECOMMENDED_ROW]
+    stored["table1"] = {row: added.get(row, stored["table1"].get(row)) for row in order if row in added or row in stored["table1"]}
+    # The work of rows new to the file (their runs' training and their sampling, in worker-seconds) is
+    # what the full run lacked; a row replaced was already in its time.
+    tasks = {task[0]: task for task in evaluation_tasks(config)}
+    new_rows = [row for row in rows if row not in before]
+    runs = {tasks[row][1] for row in rows}
+    own = {tasks[row][1] for row in new_rows} | {unit_name(unit) for row in new_rows for units in row_units(tasks[row]).values()
+                                                 for unit in units}
+    stored["seconds"]["each_run_when_trained"].update({name: value for name, value in trained_seconds(scale, done).items()
+                                                       if name in runs})
+    stored["seconds"]["added_rows"] = {**stored["seconds"].get("added_rows", {}),
+                                       **{row: {"date": time.strftime("%Y-%m-%d"), "call_wall_seconds": wall_seconds}
+                                          for row in rows}}
+    stored["seconds"]["added_rows_work"] = round(stored["seconds"].get("added_rows_work", 0.0) +
+                                                 sum(ran[name] for name in own if name in ran), 1)
+    minutes = projected_minutes(stored)
+    stored["targets"] = targets(stored["table1"], stored["table2"], stored["evaluators"], minutes)
+    return stored
+
+
+def projected_minutes(results: dict) -> float:
+    """The full run's wall minutes, plus the added rows' own work shared by its workers: what a full
+    run with those rows would take, if their work packs into the schedule as the rest did."""
+    return (results["seconds"]["total"] + results["seconds"].get("added_rows_work", 0.0) / results["processes"]["workers"]) / 60
+
+
 def target(value, threshold: float, at_least: bool = True) -> dict:
     met = None if value is None else (value >= threshold if at_least else value <= threshold)
     return {"value": value, "threshold": threshold, "met": met}
 
 
-def targets(table1: dict, table2: list, report: dict, seconds: dict) -> dict:
+def targets(table1: dict, table2: list, report: dict, minutes: float) -> dict:
     """The small scale's targets (issues 5 and 17), each with its value, threshold and whether it is met."""
     truth, correlation = table1["GT"], table2_spearman(table2)
     out = {"gt_sra >= 0.95": target(report["style"]["ground_truth_sra"], 0.95),
@@ -423,5 +576,5 @@ def targets(table1: dict, table2: list, report: dict, seconds: dict) -> dict:
                 "spearman(styled_sra, s_style) >= 0.9": target(correlation["styled_sra"], 0.9),
                 "spearman(styled_rp3, s_style) < 0": target(correlation["styled_rp3"], 0.0, at_least=False),
                 "Table 2 styled SRA span >= 0.20": target(max(sweep) - min(sweep), 0.20),
-                "reproduce minutes <= 90": target(seconds["total"] / 60, 90, at_least=False)})
+                "reproduce minutes <= 90": target(minutes, 90, at_least=False)})
     return out

@@ -49,9 +49,10 @@ def critical_paths(jobs: dict[str, Job]) -> dict[str, float]:
 
 
 def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: int = 1,
-                 on_done: Callable | None = None) -> tuple[dict, dict]:
+                 on_done: Callable | None = None) -> tuple[dict, dict, dict]:
     """Run every job, at most `workers` at once (in the pool's processes, or here one by one without
-    one); each job's result, and the seconds from the start at which it finished, by name.
+    one); each job's result, the seconds from the start at which it finished, and the seconds it
+    ran (its work, which `reproduce --rows` adds up), by name.
 
     Whenever a worker frees, of the jobs whose needs are done the one with the longest critical
     path starts. Sampling a run thus begins as soon as it and the evaluators are trained, and fills
@@ -62,12 +63,13 @@ def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: in
         raise ValueError(f"jobs need {sorted(unknown)}, which are not in the schedule")
     priority = critical_paths(jobs)
     submit, workers = (pool.submit, workers) if pool is not None else (_run_here, 1)
-    waiting, running, results, finished_at = dict(jobs), {}, {}, {}
+    waiting, running, results, finished_at, started_at = dict(jobs), {}, {}, {}, {}
     while waiting or running:
         ready = sorted((name for name, job in waiting.items() if set(job.needs) <= set(results)), key=lambda name: -priority[name])
         for name in ready[:workers - len(running)]:
             job = waiting.pop(name)
             args = job.args + ({need: results[need] for need in job.needs},) if job.given_needs else job.args
+            started_at[name] = time.perf_counter() - start
             running[submit(job.function, *args)] = name
         done, _ = wait(running, return_when=FIRST_COMPLETED)
         for future in done:
@@ -75,7 +77,7 @@ def run_schedule(jobs: dict[str, Job], pool: Executor | None = None, workers: in
             results[name], finished_at[name] = future.result(), round(time.perf_counter() - start, 1)
             if on_done:
                 on_done(name, finished_at[name])
-    return results, finished_at
+    return results, finished_at, {name: round(finished_at[name] - started_at[name], 1) for name in finished_at}
 
 
 def default_workers(device: str) -> int:

@@ -25,6 +25,19 @@ def artifacts(tmp_path_factory):
         yield folder
 
 
+def _close_rows(row: dict, other: dict) -> bool:
+    """Two Table 1 rows of one run sampled in two processes: the same keys; rates of motions (SRA, R-P3,
+    joint) equal; FID and MPJPE within 1e-3 relative; foot skating (a share of frames over a speed
+    threshold, where a few frames flip) within 0.005; None (not measured) in both or neither."""
+    def close(key):
+        if row[key] is None or other[key] is None:
+            return row[key] is other[key]
+        if key.endswith(("_sra", "_rp3", "_joint")):
+            return row[key] == other[key]
+        return row[key] == pytest.approx(other[key], abs=0.005 if "skating" in key else 0, rel=1e-3)
+    return set(row) == set(other) and all(close(key) for key in row)
+
+
 @pytest.mark.slow
 def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     out = tmp_path / "results"
@@ -62,6 +75,31 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert (out / "table2_sweep.png").stat().st_size > 1000
     assert 0 <= results["evaluators"]["style"]["ground_truth_sra"] <= 1
 
+    # A row sampled again into the full run's file (reproduce --rows) is the row the full run sampled
+    stored = json.loads((out / "results.json").read_text())
+    row = stored["table1"].pop("SMooDi")
+    (out / "results.json").write_text(json.dumps(stored))
+    main(["reproduce", "--scale", "ci", "--out", str(out), "--rows", "SMooDi"])
+    merged = json.loads((out / "results.json").read_text())
+    # Not bit for bit: the same unit sampled in a fresh worker and in one that trained runs first
+    # differs in float rounding (MPJPE by 3e-6, FID by up to 2e-4 relative), which flips a few frames
+    # of foot skating; the rates of motions agree exactly (_close_rows).
+    assert _close_rows(merged["table1"]["SMooDi"], row) and list(merged["table1"]) == list(results["table1"])
+    assert merged["table1"]["VISTA-2way"] == results["table1"]["VISTA-2way"] and merged["table2"] == results["table2"]
+    assert 0 < merged["seconds"]["added_rows_work"] and set(merged["seconds"]["added_rows"]) == {"SMooDi"}
+    assert merged["targets"]["reproduce minutes <= 90"]["value"] > results["seconds"]["total"] / 60
+    assert "Rows added later by `reproduce --rows`" in (out / "results.md").read_text()
+    row_gt_base_fid = merged["table1"]["GT"]["base_fid"]
+    merged["table1"]["GT"]["base_fid"] += 0.01  # as if the file came from another world or DualAE
+    (out / "results.json").write_text(json.dumps(merged))
+    with pytest.raises(ValueError, match="does not reproduce the stored results.*GT row.*rows-not-merged.json"):
+        main(["reproduce", "--scale", "ci", "--out", str(out), "--rows", "SMooDi"])
+    kept = json.loads((out / "rows-not-merged.json").read_text())  # the sampling is not lost
+    assert _close_rows(kept["table1"]["SMooDi"], row) and kept["GT"]["base_fid"] == row_gt_base_fid
+    assert json.loads((out / "results.json").read_text())["table1"]["GT"]["base_fid"] == row_gt_base_fid + 0.01  # left as it was
+    with pytest.raises(ValueError, match="does not reproduce the stored results.*processes"):  # before any work
+        main(["reproduce", "--scale", "ci", "--out", str(out), "--rows", "SMooDi", "--workers", "1"])
+
     baseline = tmp_path / "smoodi.json"
     main(["evaluate", "--scale", "ci", "--method", "smoodi", "--out", str(baseline)])
     scored = json.loads(baseline.read_text())
@@ -71,7 +109,7 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     from minivista.config import get_scale
     from minivista.report import stored_table1_row
     stored = stored_table1_row(baseline, pipeline.baseline_run_dir(get_scale("ci"), "smoodi"), pipeline.baseline_guidance("smoodi"))
-    assert stored == pytest.approx(results["table1"]["SMooDi"], nan_ok=True)  # notebook 09 reads this file instead of sampling again
+    assert _close_rows(stored, results["table1"]["SMooDi"])  # notebook 09 reads this file instead of sampling again
 
     evaluated = tmp_path / "evaluate.json"
     main(["evaluate", "--scale", "ci", "--cfg", "2way", "--out", str(evaluated)])
@@ -317,3 +355,36 @@ def test_a_stored_evaluation_is_read_back_as_its_table1_row_only_for_the_run_it_
     path.write_text('{"method": "smoodi", "checkp')  # cut short
     with pytest.raises(ValueError, match="not valid JSON.*evaluate"):
         stored_table1_row(path, run, own)
+
+
+def test_reproduce_rows_schedules_only_what_the_rows_read_and_refuses_what_it_cannot_add(tmp_path):
+    from minivista.config import get_scale
+    from minivista.pipeline import evaluation_config
+    from minivista.reproduce import TRUNK, jobs_for_rows, reproduction_jobs, stored_reproduction
+    scale = get_scale("small")
+    config = evaluation_config(scale)
+    jobs = reproduction_jobs(scale, "cpu", progress=False)
+    smoodi = jobs_for_rows(jobs, config, ("SMooDi",))
+    samples = {name for name in smoodi if name.startswith("sample ")}
+    assert set(smoodi) - samples == {"SMooDi", "classifier", "evaluators", "GT"}
+    assert len(samples) == 3 * config.replications and all(name.startswith("sample SMooDi ") for name in samples)
+    ablation = jobs_for_rows(jobs, config, ("ablation: no cycle",))  # from the trunk, which it needs
+    assert {"no cycle", TRUNK, "classifier"} <= set(ablation) and "VISTA" not in ablation and "SMooDi" not in ablation
+    with pytest.raises(ValueError, match="unknown rows.*choose from"):
+        jobs_for_rows(jobs, config, ("s_style=2",))  # Table 2's rows are not Table 1's
+    with pytest.raises(FileNotFoundError, match="without --rows first"):
+        stored_reproduction(tmp_path / "results.json")
+    (tmp_path / "results.json").write_text('{"table1": {"GT"')  # cut short
+    with pytest.raises(ValueError, match="not valid JSON.*without --rows"):
+        stored_reproduction(tmp_path / "results.json")
+
+
+def test_a_stored_reproduction_differs_where_its_gt_row_or_its_settings_do():
+    from minivista.reproduce import differences_from_stored
+    gt = {"base_fid": 0.034, "base_fid_interval": None, "styled_sra": 1.0}
+    stored = {"scale": "small", "seed": 0, "steps": {"VISTA": 2500}, "table1": {"GT": dict(gt)}}
+    assert differences_from_stored(stored, {"scale": "small", "seed": 0, "steps": {"VISTA": 2500}, "GT": dict(gt)}) == []
+    assert differences_from_stored(stored, {"GT": {**gt, "base_fid": 0.034 * (1 + 1e-12)}}) == []  # the last digit of a float
+    assert differences_from_stored(stored, {"GT": {**gt, "base_fid": 0.035}}) == ["the GT row (another world, DualAE or evaluator)"]
+    assert differences_from_stored(stored, {"GT": {**gt, "base_fid_floor": 0.07}})  # another set of keys
+    assert differences_from_stored(stored, {"steps": {"VISTA": 3000}}) == ["steps: stored {'VISTA': 2500}, now {'VISTA': 3000}"]

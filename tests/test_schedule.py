@@ -23,8 +23,9 @@ def test_schedule_starts_a_job_after_its_needs_and_the_longest_critical_path_fir
             "sample a": Job(_log_job, (log, "sample a", 0.01), cost=1, needs=("train a", "train b")),
             "sample c": Job(_log_job, (log, "sample c", 0.01), cost=2, needs=("train c",))}
     with ThreadPoolExecutor(2) as pool:
-        results, finished_at = run_schedule(jobs, pool, workers=2)
+        results, finished_at, ran = run_schedule(jobs, pool, workers=2)
     assert results == {name: name.upper() for name in jobs} and set(finished_at) == set(jobs)
+    assert 0.2 <= ran["train a"] <= finished_at["train a"] and ran["sample a"] < 0.2  # each job's own seconds, not its wait
     for name, job in jobs.items():
         for need in job.needs:
             assert log.index(("end", need)) < log.index(("start", name)), (need, name)
@@ -36,7 +37,7 @@ def test_schedule_starts_a_job_after_its_needs_and_the_longest_critical_path_fir
     assert log.index(("start", "sample c")) < log.index(("end", "train a"))  # sampling fills the wait for a long run
 
     log.clear()
-    results, _ = run_schedule(jobs)  # no pool: one by one, here
+    results, _, _ = run_schedule(jobs)  # no pool: one by one, here
     assert [name for event, name in log if event == "start"] == ["train a", "train b", "train c", "sample c", "sample a"]
 
     log.clear()  # a cheap job that a costly one waits on goes before a costlier one that nothing waits on
@@ -56,5 +57,5 @@ def test_schedule_refuses_needs_it_cannot_meet():
 def test_a_job_given_its_needs_receives_their_results():
     jobs = {"a": Job(str.upper, ("a",), 1), "b": Job(str.upper, ("b",), 1),
             "both": Job(lambda prefix, needed: prefix + needed["a"] + needed["b"], ("+",), 1, needs=("a", "b"), given_needs=True)}
-    results, _ = run_schedule(jobs)
+    results, _, _ = run_schedule(jobs)
     assert results["both"] == "+AB"
