@@ -50,6 +50,15 @@ def atomic_write_json(path: str | Path, value) -> Path:
     return atomic_write_text(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
+def read_json(path: str | Path, what: str, remedy: str):
+    """The JSON in `path`, or a ValueError that names what it should have been and what to do, for
+    a file that is not valid JSON (a half-written or hand-edited one)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not {what} (not valid JSON: {error}); {remedy}") from error
+
+
 def json_ready(value):
     """`value` with numpy scalars as Python numbers and NaN or infinity as None: strict JSON has no NaN."""
     if isinstance(value, dict):

@@ -6,7 +6,6 @@ the experiment and its report refer to them.
 
 from __future__ import annotations
 
-import json
 import platform
 from dataclasses import asdict
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .atomic_io import read_json
 from .evaluation_protocol import table1_row
 from .guidance import Guidance
 from .metrics import spearman
@@ -53,11 +53,8 @@ def stored_table1_row(path: Path, run_folder: Path, guidance: Guidance) -> dict 
     path, run_folder = Path(path), Path(run_folder)
     if not path.exists():
         return None
-    try:
-        stored = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not an evaluation (not valid JSON: {error}); delete it, or write it again with "
-                         f"python -m minivista evaluate --method <method> --out {path}") from error
+    stored = read_json(path, "an evaluation", f"delete it, or write it again with python -m minivista evaluate --method <method> "
+                                              f"--out {path}")
     if Path(stored.get("checkpoint", "")).parts[-3:] != run_folder.parts[-3:] or stored.get("guidance") != asdict(guidance):
         return None
     result: dict = {}
@@ -153,7 +150,7 @@ def markdown(results: dict) -> str:
               f"training when it was made, min: {each}; versions: {results['versions']}", ""]
     added = results["seconds"].get("added_rows")
     if added:
-        lines += [f"Rows added later by `reproduce --rows` (sampled after reproducing the GT row above exactly): " +
+        lines += ["Rows added later by `reproduce --rows` (sampled after reproducing the GT row above exactly): " +
                   ", ".join(f"{row} ({entry['date']})" for row, entry in added.items()) +
                   f". Their own training and sampling took {results['seconds']['added_rows_work'] / 60:.1f} worker-min; the time "
                   f"budget's target reads the full run's wall time plus that work shared by the {processes['workers']} workers: "

@@ -42,7 +42,6 @@ evaluators would not compare. Otherwise they are kept in rows-not-merged.json be
 
 from __future__ import annotations
 
-import json
 import math
 import platform
 import time
@@ -60,7 +59,7 @@ from .config import Scale
 from . import pipeline
 from .evaluation_protocol import ground_truth_scores, sample_setting, setting_guidance, summarise, table1_row
 from .guidance import Guidance
-from .atomic_io import atomic_write_json, atomic_write_text, json_ready
+from .atomic_io import atomic_write_json, atomic_write_text, json_ready, read_json
 from .report import BASELINE_ROWS, NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
 from .schedule import Job, default_workers, run_schedule
 from .dualae_training import Stage1Config
@@ -387,7 +386,9 @@ def reproduce(scale: Scale, out: Path, device: str = "cpu", progress: bool = Fal
     processes = {"workers": workers, "threads_each": threads or torch.get_num_threads()}
     if rows:  # refuse unknown rows, a missing full run or one of other settings early, before hours of training
         jobs, stored = jobs_for_rows(jobs, config, rows), stored_reproduction(out / "results.json")
-        refuse_other_reproductions(stored, reproduction_settings(scale, processes))
+        differences = differences_from_stored(stored, reproduction_settings(scale, processes))
+        if differences:
+            raise refusal(differences)
     pipeline.dualae(scale, device)  # the default DualAE (trained here if missing), before workers read it
 
     def report(name, seconds):
@@ -473,11 +474,8 @@ def stored_reproduction(path: Path) -> dict:
     if not path.exists():
         raise FileNotFoundError(f"reproduce --rows adds rows to a full reproduction's {path}, and there is none: "
                                 f"run python -m minivista reproduce --out {path.parent} without --rows first")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not a reproduction's results (not valid JSON: {error}); run python -m minivista reproduce "
-                         f"--out {path.parent} without --rows to write it again") from error
+    return read_json(path, "a reproduction's results", f"run python -m minivista reproduce --out {path.parent} without --rows "
+                                                       "to write it again")
 
 
 def reproduction_settings(scale: Scale, processes: dict) -> dict:
@@ -502,12 +500,10 @@ def differences_from_stored(stored: dict, current: dict) -> list[str]:
     return found
 
 
-def refuse_other_reproductions(stored: dict, current: dict, kept: str = "") -> None:
-    differences = differences_from_stored(stored, current)
-    if differences:
-        raise ValueError("reproduce --rows: this call does not reproduce the stored results (" + "; ".join(differences) +
-                         "), so its rows would not compare with the stored ones; run python -m minivista reproduce without "
-                         "--rows" + kept)
+def refusal(differences: list[str], kept: str = "") -> ValueError:
+    return ValueError("reproduce --rows: this call does not reproduce the stored results (" + "; ".join(differences) +
+                      "), so its rows would not compare with the stored ones; run python -m minivista reproduce without "
+                      "--rows" + kept)
 
 
 def add_rows(stored: dict, scale: Scale, rows: tuple[str, ...], done: dict, ran: dict, wall_seconds: float, out: Path) -> dict:
@@ -516,15 +512,16 @@ def add_rows(stored: dict, scale: Scale, rows: tuple[str, ...], done: dict, ran:
     accuracy (else its rows go to `out`/rows-not-merged.json, so the sampling is not lost). The
     targets are read again; the time budget's with the added rows' own work shared by the workers."""
     config = evaluation_config(scale)
-    evaluations, before = sampled_rows(config, done, rows), set(stored["table1"])
-    own_truth = json_ready({"evaluators": done["evaluators"]["report"], "GT": ground_truth_row(done)})
-    if differences_from_stored(stored, own_truth):  # keep what was sampled beside this call's own GT row, then refuse
-        atomic_write_json(out / "rows-not-merged.json", json_ready({
-            "date": time.strftime("%Y-%m-%d"), "why": differences_from_stored(stored, own_truth), **own_truth,
-            "table1": {row: table1_row(result) for row, result in evaluations.items()}, "details": evaluations}))
-        refuse_other_reproductions(stored, own_truth, f"; its rows and its own GT row are in {out / 'rows-not-merged.json'}")
-    stored["details"].update(json_ready(evaluations))
+    evaluations, before = json_ready(sampled_rows(config, done, rows)), set(stored["table1"])
     added = {row: json_ready(table1_row(result)) for row, result in evaluations.items()}
+    own_truth = json_ready({"evaluators": done["evaluators"]["report"], "GT": ground_truth_row(done)})
+    differences = differences_from_stored(stored, own_truth)
+    if differences:  # keep what was sampled beside this call's own GT row, then refuse
+        kept = out / "rows-not-merged.json"
+        atomic_write_json(kept, {"date": time.strftime("%Y-%m-%d"), "why": differences, **own_truth, "table1": added,
+                                 "details": evaluations})
+        raise refusal(differences, f"; its rows and its own GT row are in {kept}")
+    stored["details"].update(evaluations)
     order = ["GT"] + list(addable_rows(config)) + [RECOMMENDED_ROW]
     stored["table1"] = {row: added.get(row, stored["table1"].get(row)) for row in order if row in added or row in stored["table1"]}
     # The work of rows new to the file (their runs' training and their sampling, in worker-seconds) is
