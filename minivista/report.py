@@ -7,7 +7,6 @@ the experiment and its report refer to them.
 from __future__ import annotations
 
 import platform
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,6 @@ import torch
 
 from .atomic_io import read_json
 from .evaluation_protocol import table1_row
-from .guidance import Guidance
 from .metrics import spearman
 
 FULL_METHOD_ROW = "ablation: none"  # the full method at the ablations' budget: what each ablation is read against
@@ -46,23 +44,18 @@ def flat_evaluation(result: dict) -> dict:
     return {f"{setting}/{metric}": value for setting, metrics in result.items() for metric, value in metrics.items()}
 
 
-def stored_table1_row(path: Path, run_folder: Path, guidance: Guidance) -> dict | None:
-    """The Table 1 row in `python -m minivista evaluate --out path`, if that file scored the run in
-    `run_folder` (the folder's name carries the scale, the config and the DualAE it read) at
-    `guidance`; else None, and the caller evaluates the run itself."""
-    path, run_folder = Path(path), Path(run_folder)
+def reproduced_table1_rows(path: Path, scale_name: str, seed: int) -> dict[str, tuple[dict, dict]]:
+    """The Table 1 rows of `python -m minivista reproduce --out path.parent` at this scale and seed, each
+    with its first styled seed's per-style SRA, so a reader can sample that seed again and check that the
+    file scored the model it holds; {} where there is no such file (the caller evaluates the rows itself)."""
+    path = Path(path)
     if not path.exists():
-        return None
-    stored = read_json(path, "an evaluation", f"delete it, or write it again with python -m minivista evaluate --method <method> "
-                                              f"--out {path}")
-    if Path(stored.get("checkpoint", "")).parts[-3:] != run_folder.parts[-3:] or stored.get("guidance") != asdict(guidance):
-        return None
-    result: dict = {}
-    for key, value in stored.items():
-        setting, _, metric = key.partition("/")
-        if metric:
-            result.setdefault(setting, {})[metric] = value
-    return table1_row(result)
+        return {}
+    stored = read_json(path, "a reproduction's results", f"delete it, or write it again with python -m minivista reproduce "
+                                                          f"--scale {scale_name} --out {path.parent}")
+    if stored.get("scale") != scale_name or stored.get("seed") != seed:
+        return {}
+    return {row: (values, stored["details"][row]["styled"]["sra_per_style"]) for row, values in stored["table1"].items()}
 
 
 def versions() -> dict:

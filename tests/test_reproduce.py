@@ -105,11 +105,10 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     scored = json.loads(baseline.read_text())
     assert scored["method"] == "smoodi" and scored["guidance"] == {"mode": "3way-text-first", "s_text": 7.5, "s_style": 1.5}
     assert scored["styled/sra"][0] == pytest.approx(results["table1"]["SMooDi"]["styled_sra"])  # the same run, seeds, samples
-    from minivista import pipeline
-    from minivista.config import get_scale
-    from minivista.report import stored_table1_row
-    stored = stored_table1_row(baseline, pipeline.baseline_run_dir(get_scale("ci"), "smoodi"), pipeline.baseline_guidance("smoodi"))
-    assert _close_rows(stored, results["table1"]["SMooDi"])  # notebook 09 reads this file instead of sampling again
+    from minivista.report import reproduced_table1_rows
+    stored, first_seed = reproduced_table1_rows(out / "results.json", "ci", 0)["SMooDi"]
+    assert _close_rows(stored, results["table1"]["SMooDi"])  # notebook 09 reads these rows instead of sampling again
+    assert first_seed == scored["styled/sra_per_style"]       # and checks them by sampling this seed again
 
     evaluated = tmp_path / "evaluate.json"
     main(["evaluate", "--scale", "ci", "--cfg", "2way", "--out", str(evaluated)])
@@ -330,31 +329,28 @@ def test_a_claim_holds_only_where_the_intervals_separate():
     assert verdict(row(0.9, float("nan")), row(0.1, 0.05), "sra").startswith("undecided")
 
 
-def test_a_stored_evaluation_is_read_back_as_its_table1_row_only_for_the_run_it_scored(tmp_path):
+def test_a_reproduction_is_read_back_as_its_table1_rows_only_at_its_own_scale_and_seed(tmp_path):
     from minivista.atomic_io import atomic_write_json, json_ready
     from minivista.evaluation_protocol import table1_row
-    from minivista.guidance import Guidance
-    from minivista.report import flat_evaluation, stored_table1_row
+    from minivista.report import reproduced_table1_rows
 
-    result = {"styled": {"sra": (0.7, 0.05), "r_precision": [(0.2, 0.1), (0.3, 0.1), (0.4, 0.1)], "fid": (0.3, 0.02),
-                         "skating": (0.1, 0.01)},
+    per_style = {"Chicken": {"count": 3, "top1": 2 / 3}, "Robot": {"count": 2, "top1": 1.0}}
+    result = {"styled": {"sra": (0.7, 0.05), "sra_per_style": per_style, "r_precision": [(0.2, 0.1), (0.3, 0.1), (0.4, 0.1)],
+                         "fid": (0.3, 0.02), "skating": (0.1, 0.01)},
               "transfer": {"sra": (0.5, 0.04), "r_precision": [(0.1, 0.1), (0.2, 0.1), (0.25, 0.1)], "joint": (0.1, 0.02),
                            "fid": (0.4, 0.03), "mpjpe_cm": (13.0, 0.5), "skating": (0.05, 0.01)},
               "base": {"r_precision": [(0.1, 0.1), (0.15, 0.1), (0.2, 0.1)], "fid": (0.6, 0.04), "skating": (0.04, 0.01)}}
-    run = tmp_path / "artifacts" / "small-seed0" / "runs" / "smoodi-a8a9f77c"
-    path = tmp_path / "smoodi.json"
-    own = Guidance("3way-text-first", 7.5, 1.5)
-    atomic_write_json(path, json_ready({"method": "smoodi", "checkpoint": str(run), "guidance": asdict(own), **flat_evaluation(result)}))
-    expected = table1_row(result)
-    assert stored_table1_row(path, Path("elsewhere") / "small-seed0" / "runs" / "smoodi-a8a9f77c", own) == pytest.approx(expected)
-    assert expected["transfer_sra"] == 0.5 and expected["base_rp3"] == 0.2 and expected["styled_sra"] is not None
-    assert stored_table1_row(path, run.parent / "smoodi-00000000", own) is None      # another config: evaluate it again
-    assert stored_table1_row(path, tmp_path / "ci-seed0" / "runs" / run.name, own) is None  # another scale
-    assert stored_table1_row(path, run, Guidance("3way-text-first", 2.5, 1.5)) is None  # other guidance
-    assert stored_table1_row(tmp_path / "missing.json", run, own) is None
-    path.write_text('{"method": "smoodi", "checkp')  # cut short
-    with pytest.raises(ValueError, match="not valid JSON.*evaluate"):
-        stored_table1_row(path, run, own)
+    path = tmp_path / "results.json"
+    atomic_write_json(path, json_ready({"scale": "small", "seed": 0, "table1": {"SMooDi": table1_row(result)},
+                                        "details": {"SMooDi": result}}))
+    row, first_seed = reproduced_table1_rows(path, "small", 0)["SMooDi"]
+    assert row == pytest.approx(json_ready(table1_row(result))) and row["transfer_sra"] == 0.5 and first_seed == per_style
+    assert reproduced_table1_rows(path, "ci", 0) == {}      # another scale: evaluate the rows again
+    assert reproduced_table1_rows(path, "small", 1) == {}   # another seed
+    assert reproduced_table1_rows(tmp_path / "missing.json", "small", 0) == {}
+    path.write_text('{"scale": "small", "tab')  # cut short
+    with pytest.raises(ValueError, match="not valid JSON.*reproduce --scale small"):
+        reproduced_table1_rows(path, "small", 0)
 
 
 def test_reproduce_rows_schedules_only_what_the_rows_read_and_refuses_what_it_cannot_add(tmp_path):
