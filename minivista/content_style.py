@@ -4,7 +4,7 @@ A style reference is a video of somebody *doing something* in a style. The style
 carry the style and not the action; if it carries the action too, the denoiser can read the
 action from the token instead of from the text, and a transfer output performs the video's
 action in the video's style: a high SRA, a low R-Precision. These measurements tell the cases
-apart (notebooks 06-08, `scripts/content_style.py`):
+apart (notebooks 07-09, `scripts/content_style.py`):
 
     token_probes      linear probes (train -> test clips of the style set) of the clip's style and
                       of its action (its 100STYLE content code: FW, BW, FR, BR, SW, SR, ID) from

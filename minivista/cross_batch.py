@@ -1,4 +1,4 @@
-"""The three cross-batch passes of a Stage 2 step (paper §3.3; notebook 06).
+"""The three cross-batch passes of a Stage 2 step (paper §3.3; notebook 07).
 
 Each step trains on two datasets that share no samples (docs/background.md §5):
 

@@ -161,8 +161,56 @@ def check_style_weights(student: Callable) -> str:
     return compare(student, style_weights, cases, "the block-wise style weights", 1e-9)
 
 
+def check_masked_after(student: Callable) -> str:
+    """06: student(length, iterations) -> the tokens still masked after each iteration, round(cos(π/2 · k/n) · L)
+    for k = 1..n with the last forced to 0, as mar.masked_after."""
+    from .mar import masked_after
+    cases = [(length, iterations) for length in (1, 7, 50) for iterations in (1, 4, 18)]
+    return compare(student, masked_after, cases, "the unmasking schedule", 0)
+
+
+def check_predict_x0(student: Callable) -> str:
+    """07: student(x_t (N, C), alpha_bar (N, 1), epsilon (N, C)) -> the one-step x̂_0 of the cycle, as
+    GaussianDiffusion.predict_x0."""
+    from .diffusion import GaussianDiffusion
+    diffusion = GaussianDiffusion()
+    generator = torch.Generator().manual_seed(10)
+    cases = []
+    for _ in range(4):
+        index = torch.randint(0, len(diffusion) // 2, (8,), generator=generator)  # ᾱ well above 0: x̂_0 stays finite
+        cases.append((torch.randn(8, 4, generator=generator), index, torch.randn(8, 4, generator=generator)))
+    alpha_bar = lambda index: diffusion.alpha_bar[index][:, None]
+    return compare(lambda x_t, index, epsilon: student(x_t, alpha_bar(index), epsilon), diffusion.predict_x0, cases,
+                   "the one-step x̂_0", 1e-6)
+
+
+def check_condition_dropout(student: Callable) -> str:
+    """07: student(u (B, 1) uniform draws) -> (keep_text, keep_style) (B, 1) floats, dropping both for
+    u < 0.05, the text for the next 0.10 and the style for the next 0.10, as cross_batch.condition_dropout."""
+    from .cross_batch import condition_dropout
+    from .vista_training import Stage2Config
+    config = Stage2Config()
+    cases = [(seed,) for seed in range(4)]
+    draws = lambda seed: torch.rand(512, 1, generator=torch.Generator().manual_seed(seed))  # what the package draws
+
+    def reference(seed):
+        return torch.cat(condition_dropout(config, 512, "cpu", torch.Generator().manual_seed(seed)), dim=1)
+    return compare(lambda seed: torch.cat(student(draws(seed)), dim=1), reference, cases, "the condition dropout", 0)
+
+
+def check_guidance(student: Callable) -> str:
+    """08: student(epsilon {(text on, style on): (N, C)}, guidance) -> the blended ε of 2-way and additive
+    3-way, as guidance.combine."""
+    from .guidance import BRANCHES, Guidance, combine
+    generator = torch.Generator().manual_seed(11)
+    cases = []
+    for guidance in (Guidance("2way", 4.5), Guidance("2way", 1.0), Guidance("3way", 4.5, 2.0), Guidance("3way", 2.0, 5.0)):
+        cases.append(({branch: torch.randn(6, 4, generator=generator) for branch in BRANCHES[guidance.mode]}, guidance))
+    return compare(student, lambda epsilon, guidance: combine(guidance, epsilon), cases, "the guided ε", 1e-6)
+
+
 def check_fid(student: Callable) -> str:
-    """08: student(generated (N, D), real (M, D)) -> FID, as metrics.fid (unbiased covariances)."""
+    """09: student(generated (N, D), real (M, D)) -> FID, as metrics.fid (unbiased covariances)."""
     from .metrics import fid
     rng = np.random.default_rng(8)
     cases = [(rng.normal(k * 0.3, 1 + 0.2 * k, (300, 6)) @ rng.normal(0, 1, (6, 6)), rng.normal(0, 1, (400, 6)))
@@ -171,7 +219,7 @@ def check_fid(student: Callable) -> str:
 
 
 def check_mean_interval(student: Callable) -> str:
-    """08: student(values) -> (mean, half-width of the 95% interval from Student's t), as metrics.mean_interval."""
+    """09: student(values) -> (mean, half-width of the 95% interval from Student's t), as metrics.mean_interval."""
     from .metrics import mean_interval
     rng = np.random.default_rng(9)
     cases = [(rng.normal(0.5, 0.1, count),) for count in (2, 3, 5, 10)]

@@ -63,6 +63,23 @@ def combine(guidance: Guidance, epsilon: dict) -> torch.Tensor:
             + guidance.s_text * (e[TEXT_AND_STYLE] - e[STYLE_ONLY]))
 
 
+def branch_weights(guidance: Guidance) -> dict:
+    """The weight each branch's ε gets in the blend (they sum to 1): every form is a weighted sum.
+
+    Expanding the formulas shows what a pair of scales does: at 2-way s = 4.5 the null branch gets
+    1 - s = -3.5; at additive 3-way 4.5 / 2.0 the text-only branch gets 4.5, the style-only 2.0 and
+    the null -5.5, and no branch sees text and style together.
+    """
+    s_text, s_style = guidance.s_text, guidance.s_style
+    return {
+        "none": {TEXT_AND_STYLE: 1.0},
+        "2way": {TEXT_AND_STYLE: s_text, NULL: 1 - s_text},
+        "3way": {TEXT_ONLY: s_text, STYLE_ONLY: s_style, NULL: 1 - s_text - s_style},
+        "3way-text-first": {TEXT_ONLY: s_text - s_style, TEXT_AND_STYLE: s_style, NULL: 1 - s_text},
+        "3way-style-first": {STYLE_ONLY: s_style - s_text, TEXT_AND_STYLE: s_text, NULL: 1 - s_style},
+    }[guidance.mode]
+
+
 def guided_epsilon(net, guidance: Guidance, x_t, t, contexts: dict, style_token, batched: bool = True):
     """Guided ε̂ (N, C) at x_t (N, C), t (N,); contexts[branch] (N, Z); style_token (N, S) or None."""
     branches = guidance.branches

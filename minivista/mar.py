@@ -142,12 +142,13 @@ def masked_after(length: int, iterations: int) -> list[int]:
 
 
 def iterative_unmask(sample_tokens: Callable, valid: torch.Tensor, token_dim: int, iterations: int = 18,
-                     policy: str = "mar", generator=None) -> torch.Tensor:
+                     policy: str = "mar", generator=None, trace: list | None = None) -> torch.Tensor:
     """Fill every valid position of a (B, L) sequence with a sampled token.
 
     sample_tokens(tokens (B, L, C), masked (B, L), wanted (B, L)) -> (B, L, C), the sampled tokens at
     `wanted` positions (others ignored); `tokens` are zero wherever `masked` (the callback puts
-    the mask latent there).
+    the mask latent there). A `trace` list receives one dict a step that revealed tokens: the
+    positions sampled ("wanted") and revealed ("newly"), the samples, and the tokens after the step.
     """
     if policy not in ("mar", "mardm"):
         raise ValueError(f"policy must be 'mar' or 'mardm', got {policy!r}")
@@ -170,4 +171,6 @@ def iterative_unmask(sample_tokens: Callable, valid: torch.Tensor, token_dim: in
         sampled = sample_tokens(tokens, masked, wanted)
         tokens = torch.where(newly[..., None], sampled, tokens)
         masked = masked & ~newly
+        if trace is not None:
+            trace.append({"step": k, "wanted": wanted, "newly": newly, "sampled": sampled, "tokens": tokens})
     return tokens

@@ -3,9 +3,8 @@
 A notebook's JavaScript player shows blank frames on GitHub and in an untrusted Jupyter, so every
 animation here is an image: a `Movie` displays in a notebook as an animated PNG (APNG, under the
 `image/png` type that every notebook viewer shows; browsers play it, and a viewer that cannot shows
-its first frame), and `Movie.save` writes a GIF or an APNG file (`to_html` gives an `<img>` of it,
-`save_gif` a GIF at another rate). Frames are drawn off-screen by matplotlib and share one
-palette, so line drawings stay small (docs/course.md).
+its first frame), and `Movie.save` writes a GIF or an APNG file. Frames are drawn off-screen by matplotlib and
+share one palette, so line drawings stay small (docs/course.md).
 
 The camera follows each body: every panel is centred on its pelvis, with one scale for all
 panels (a cube `radius` metres to each side), and the floor's grid and the root's trace slide
@@ -14,7 +13,6 @@ beneath it, so a walk reads as travel while the body keeps its size. Y is up.
 
 from __future__ import annotations
 
-import base64
 import io
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -220,15 +218,9 @@ def frame_grid(frames: np.ndarray, count: int = 8, title: str = ""):
     return figure
 
 
-def to_html(movie: Movie) -> str:
-    """The movie as an HTML <img> of the animated PNG, embedded (base64). Notebooks 06 and 07 still show
-    their animations through it; they change to display(movie) when next re-executed (docs/course.md)."""
-    return f'<img src="data:image/png;base64,{base64.b64encode(movie.encode("PNG")).decode("ascii")}" alt="animation">'
-
-
 def save_gif(movie: Movie, path: str | Path, fps: float) -> Path:
     """`movie` written as a GIF played at `fps` frames a second instead of its own rate, atomically
-    (notebook 09's animation, until it is next re-executed with display(movie))."""
+    (notebook 10's animation, until it is next re-executed with display(movie): docs/course.md)."""
     if movie_format(path) != "GIF":
         raise ValueError(f"save_gif writes a .gif, not {path}; use movie.save for an animated .png")
     return replace(movie, fps=fps).save(path)

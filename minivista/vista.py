@@ -124,8 +124,10 @@ class VISTA(nn.Module):
 
     @torch.no_grad()
     def sample_tokens(self, text, style_token, lengths, guidance: Guidance, temperature: float = 1.0,
-                      generator=None, batched: bool = True, iterations: int | None = None, policy: str | None = None):
-        """Tokens (B, max(lengths), C): text (B, Dt), style_token (B, S) (zeros: no style), lengths in tokens."""
+                      generator=None, batched: bool = True, iterations: int | None = None, policy: str | None = None,
+                      trace: list | None = None):
+        """Tokens (B, max(lengths), C): text (B, Dt), style_token (B, S) (zeros: no style), lengths in tokens;
+        `trace` as mar.iterative_unmask's."""
         c = self.config
         lengths = torch.as_tensor(lengths, device=text.device)
         if lengths.min() < 1 or lengths.max() > c.max_tokens:
@@ -148,7 +150,8 @@ class VISTA(nn.Module):
             out = torch.zeros_like(tokens)
             out[rows] = sampled
             return out
-        return iterative_unmask(sample_at, valid, c.token_dim, iterations or c.iterations, policy or c.sample_policy, generator)
+        return iterative_unmask(sample_at, valid, c.token_dim, iterations or c.iterations, policy or c.sample_policy, generator,
+                                trace)
 
     @torch.no_grad()
     def generate(self, text, style_token, lengths, guidance: Guidance, temperature: float = 1.0, generator=None,

@@ -29,7 +29,7 @@ def test_cycle_pass_detaches_the_styled_prediction():
 
 
 def test_the_cycle_is_blind_to_style_until_the_zero_initialised_style_modulations_learn():
-    """Why notebook 06's cycle/recovery starts equal for any style and then rises: only the style modulations see it."""
+    """Why notebook 07's cycle/recovery starts equal for any style and then rises: only the style modulations see it."""
     model = tiny_vista()
     for name, p in model.diffmlp.named_parameters():
         if "style_modulation" not in name:

@@ -1,4 +1,5 @@
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,23 @@ def pooled_steps(hidden, grid, cls=1):
     return rearrange(hidden[:, cls:], "b (t s) d -> b t s d", t=grid[0]).mean(dim=2)
 
 
+def dropout_by_hand(u, cumulative=True):
+    both, text, style = 0.05, 0.10, 0.10
+    text_end = both + text if cumulative else text
+    style_end = text_end + style if cumulative else style
+    keep_text = ~((u < both) | ((u >= both) & (u < text_end)))
+    keep_style = ~((u < both) | ((u >= text_end) & (u < style_end)))
+    return keep_text.float(), keep_style.float()
+
+
+def guided_by_hand(epsilon, guidance, base=True):
+    null = epsilon[(False, False)]
+    start = null if base else 0
+    if guidance.mode == "2way":
+        return start + guidance.s_text * (epsilon[(True, True)] - null)
+    return start + guidance.s_text * (epsilon[(True, False)] - null) + guidance.s_style * (epsilon[(False, True)] - null)
+
+
 def test_each_check_accepts_a_right_answer_and_refuses_a_wrong_one():
     right_and_wrong = [
         (exercises.check_forward_kinematics, forward_kinematics, lambda rotations, root: forward_kinematics(-rotations, root)),
@@ -43,6 +61,14 @@ def test_each_check_accepts_a_right_answer_and_refuses_a_wrong_one():
         (exercises.check_q_sample, lambda x0, alpha_bar, noise: alpha_bar.sqrt() * x0 + (1 - alpha_bar).sqrt() * noise,
          lambda x0, alpha_bar, noise: alpha_bar * x0 + (1 - alpha_bar) * noise),             # variances, not their roots
         (exercises.check_style_weights, style_weights, lambda content, style: [1.0] * style),
+        (exercises.check_masked_after, lambda length, iterations: [round(math.cos(math.pi / 2 * k / iterations) * length)
+                                                                    for k in range(1, iterations)] + [0],
+         lambda length, iterations: [round(math.cos(math.pi / 2 * k / iterations) * length) for k in range(iterations)]),  # k from 0
+        (exercises.check_predict_x0, lambda x_t, alpha_bar, eps: (x_t - (1 - alpha_bar).sqrt() * eps) / alpha_bar.sqrt(),
+         lambda x_t, alpha_bar, eps: (x_t - (1 - alpha_bar) * eps) / alpha_bar),           # variances, not their roots
+        (exercises.check_condition_dropout, dropout_by_hand,
+         lambda u: dropout_by_hand(u, cumulative=False)),                                   # thresholds not stacked
+        (exercises.check_guidance, guided_by_hand, lambda epsilon, guidance: guided_by_hand(epsilon, guidance, base=False)),
         (exercises.check_fid, fid, lambda generated, real: float(((generated.mean(0) - real.mean(0)) ** 2).sum())),  # means only
         (exercises.check_mean_interval, mean_interval,
          lambda values: (np.mean(values), 1.96 * np.std(values, ddof=1) / np.sqrt(len(values)))),  # the normal's 1.96

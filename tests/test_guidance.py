@@ -4,7 +4,7 @@ import pytest
 import torch
 from helpers import small_mlp
 
-from minivista.guidance import BRANCHES, NULL, STYLE_ONLY, TEXT_AND_STYLE, TEXT_ONLY, Guidance, combine, guided_epsilon
+from minivista.guidance import BRANCHES, NULL, STYLE_ONLY, TEXT_AND_STYLE, TEXT_ONLY, Guidance, branch_weights, combine, guided_epsilon
 
 
 def branch_values():
@@ -29,6 +29,20 @@ def test_guidance_formulas_reduce_to_single_branches():
     assert torch.allclose(combine(Guidance("none"), e), e[TEXT_AND_STYLE])
     with pytest.raises(ValueError, match="unknown guidance"):
         Guidance("4way")
+
+
+@pytest.mark.parametrize("mode", sorted(BRANCHES))
+def test_branch_weights_are_the_blend_and_sum_to_one(mode):
+    e = branch_values()
+    guidance = Guidance(mode, s_text=4.5, s_style=2.0)
+    weights = branch_weights(guidance)
+    assert set(weights) == set(guidance.branches)
+    assert sum(weights.values()) == pytest.approx(1.0)  # a blend of ε's, not a rescaling of them
+    assert torch.allclose(sum(w * e[b] for b, w in weights.items()), combine(guidance, e), atol=1e-5)
+
+
+def test_additive_3way_at_the_papers_scales_gives_the_null_branch_minus_5_5():
+    assert branch_weights(Guidance("3way", 4.5, 2.0)) == {TEXT_ONLY: 4.5, STYLE_ONLY: 2.0, NULL: -5.5}
 
 
 @pytest.mark.parametrize("mode", sorted(BRANCHES))

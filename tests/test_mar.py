@@ -62,6 +62,20 @@ def test_unmasking_reveals_every_token_exactly_once(policy):
         assert (sampled[valid] >= 1).all() and sampled.sum() > valid.sum()
 
 
+def test_the_trace_records_each_revealing_step_and_ends_at_the_result():
+    valid = torch.ones(2, 10, dtype=torch.bool)
+    sample = lambda tokens, masked, wanted: torch.randn(tokens.shape, generator=torch.Generator().manual_seed(int(masked.sum())))
+    untraced = iterative_unmask(sample, valid, 3, iterations=6, policy="mardm", generator=torch.Generator().manual_seed(1))
+    trace = []
+    traced = iterative_unmask(sample, valid, 3, iterations=6, policy="mardm", generator=torch.Generator().manual_seed(1),
+                              trace=trace)
+    assert torch.equal(traced, untraced)                  # tracing changes nothing
+    assert torch.equal(trace[-1]["tokens"], traced)
+    assert torch.equal(sum(step["newly"].long() for step in trace), valid.long())
+    assert all(torch.equal(step["wanted"] | step["newly"], step["wanted"]) for step in trace)  # revealed ones were sampled
+    assert [step["step"] for step in trace] == sorted({step["step"] for step in trace})
+
+
 def test_padding_does_not_change_the_valid_positions():
     torch.manual_seed(0)
     mar = MARTransformer(MARConfig(token_dim=6, width=16, depth=2, heads=2, condition_dim=5))

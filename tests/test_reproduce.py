@@ -107,7 +107,7 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert scored["styled/sra"][0] == pytest.approx(results["table1"]["SMooDi"]["styled_sra"])  # the same run, seeds, samples
     from minivista.report import reproduced_table1_rows
     stored, first_seed = reproduced_table1_rows(out / "results.json", "ci", 0)["SMooDi"]
-    assert _close_rows(stored, results["table1"]["SMooDi"])  # notebook 09 reads these rows instead of sampling again
+    assert _close_rows(stored, results["table1"]["SMooDi"])  # notebook 10 reads these rows instead of sampling again
     assert first_seed == scored["styled/sra_per_style"]       # and checks them by sampling this seed again
 
     evaluated = tmp_path / "evaluate.json"

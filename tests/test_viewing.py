@@ -1,12 +1,9 @@
-import base64
-import io
-
 import numpy as np
 import pytest
 from PIL import Image
 
 from data_synth import ACTIONS, perform
-from minivista.viewing import animate_skeletons, animate_with_video, movie_format, save_gif, to_html
+from minivista.viewing import animate_skeletons, animate_with_video, movie_format, save_gif
 
 
 @pytest.fixture(scope="module")
@@ -74,10 +71,3 @@ def test_save_gif_plays_the_movie_at_the_rate_asked(walk, tmp_path):
         assert image.info["duration"] == 200 and image.n_frames == 12
     with pytest.raises(ValueError, match="writes a .gif"):
         save_gif(animate_skeletons([walk]), tmp_path / "slow.png", fps=5)
-
-
-def test_to_html_embeds_the_animated_png(walk):
-    html = to_html(animate_skeletons([walk]))
-    assert html.startswith('<img src="data:image/png;base64,') and html.endswith('alt="animation">')
-    with Image.open(io.BytesIO(base64.b64decode(html.split(",", 1)[1].split('"')[0]))) as image:
-        assert image.n_frames == 12
