@@ -144,16 +144,17 @@ def sample_command(args) -> dict:
     from . import pipeline
     from .guidance import Guidance
     from .atomic_io import atomic_save_npy
-    from .sampling import check_request, generate_joints, style_from_video
-    from .viewing import animate_skeletons, movie_format
+    from .sampling import check_request, generate_joints, read_style_video, style_from_frames
+    from .viewing import animate_skeletons, movie_format, save_frame_strip
 
     scale = get_scale(args.scale, 0)
     movie_format(args.out)  # the request first: a bad one fails before any model loads
     check_request([args.text], [args.length])
     guidance = Guidance(args.cfg, args.s_text, args.s_style)
     if args.style_video:
+        views = read_style_video(args.style_video, scale.render)  # before any model loads: a bad file fails fast
         backbone, _ = pipeline.backbone(scale, args.device)
-        reference = style_from_video(args.style_video, backbone, scale.video.feature_batch, args.device)
+        reference = style_from_frames(args.style_video.stem, views, backbone, scale.video.feature_batch, args.device)
     else:
         reference = pipeline.style_reference(args.style, scale)
     model, text_encoder, normalizer, _ = pipeline.trained_vista(scale, args.checkpoint, args.device)
@@ -166,6 +167,8 @@ def sample_command(args) -> dict:
     if args.joints:
         atomic_save_npy(args.joints, joints.astype(np.float32))
         result["joints"] = str(args.joints)
+    if args.style_video:  # what the model saw of the video, to check the crop
+        result["reference_frames"] = str(save_frame_strip(views[0], args.out.with_name(args.out.stem + "_reference.png")))
     print(json.dumps(result, indent=2))
     return result
 
@@ -307,7 +310,8 @@ def main(argv=None) -> None:
     sample.add_argument("--text", required=True)
     reference = sample.add_mutually_exclusive_group(required=True)
     reference.add_argument("--style", help="a style's name: a held-out reference clip of it")
-    reference.add_argument("--style-video", type=Path, help="our renderer's .npz, or a .npy of frames (T, H, W, 3)")
+    reference.add_argument("--style-video", type=Path, help="a video file (.mp4 .webm .mov .avi .mkv .gif; its frames as the "
+                           "model saw them go to OUT_reference.png), our renderer's .npz, or a .npy of frames (T, H, W, 3)")
     sample.add_argument("--cfg", choices=GUIDANCE_MODES, default=SAMPLE_DEFAULTS["cfg"])
     sample.add_argument("--s-text", type=guidance_scale, default=SAMPLE_DEFAULTS["s_text"], help="text scale (2-way: its scale s)")
     sample.add_argument("--s-style", type=guidance_scale, default=SAMPLE_DEFAULTS["s_style"], help="style scale (3-way)")

@@ -230,6 +230,20 @@ def check_mean_interval(student: Callable) -> str:
 # A student's copy of a notebook
 # -------------------------------------------------------------------------------------------------
 
+def check_resample(student: Callable) -> str:
+    """resample(frames, times, fps) of notebook 11: for each output time, the frame nearest to it."""
+    from .video_file import resample
+
+    generator = np.random.default_rng(0)
+    cases = []
+    for rate in (7.0, 24.0, 30000 / 1001, 60.0):
+        count = int(generator.integers(10, 80))
+        times = np.cumsum(np.r_[0.0, generator.uniform(0.6, 1.4, count - 1) / rate])   # a variable frame rate
+        frames = np.arange(count, dtype=np.uint8)[:, None, None, None] * np.ones((1, 2, 2, 3), np.uint8)  # frame k holds k
+        cases.append((frames, times, 10.0))
+    return compare(student, resample, cases, "resample")
+
+
 def student_source(source: str) -> str:
     """A solution cell's source with its reference solution replaced by the stub, at its indentation."""
     lines = source.splitlines()

@@ -140,8 +140,13 @@ class Renderer:
             raise ValueError("joints contain NaN or infinite values; nothing to render")
         return joints
 
-    def render(self, joints: np.ndarray, view: str = "front", stride: int | None = None) -> np.ndarray:
-        """(T, 22, 3) joints -> (ceil(T / stride), H, W, 3) uint8 frames of one view."""
+    def render(self, joints: np.ndarray, view: str = "front", stride: int | None = None,
+               azimuth: float | np.ndarray = 0.0) -> np.ndarray:
+        """(T, 22, 3) joints -> (ceil(T / stride), H, W, 3) uint8 frames of one view.
+
+        `azimuth` (degrees, one value or one per rendered frame) turns the camera about the body's
+        vertical axis away from the view's direction: 0 is the training renders' camera; a value
+        that changes over the frames is a camera circling the body (domain_shift.py)."""
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         if view not in VIEW_DIRECTIONS:
@@ -150,14 +155,17 @@ class Renderer:
         size, camera = self.config.resolution, self.plotter.renderer.GetActiveCamera()
         vertices = self.body.pose(joints)                                          # (T, V, 3)
         frames = np.empty((len(joints), size, size, 3), dtype=np.uint8)
-        offset = VIEW_DIRECTIONS[view] * self.config.camera_distance
+        turn = np.radians(np.broadcast_to(np.asarray(azimuth, dtype=np.float64), (len(joints),)))
+        x, _, z = VIEW_DIRECTIONS[view]
+        offsets = self.config.camera_distance * np.stack(
+            [x * np.cos(turn) + z * np.sin(turn), np.zeros_like(turn), z * np.cos(turn) - x * np.sin(turn)], axis=-1)  # (T, 3)
         window = self.plotter.ren_win
         for t in range(len(joints)):
             self.points[:] = vertices[t]
             self.mesh.GetPoints().Modified()
             focus = np.array([joints[t, 0, 0], LOOK_AT_HEIGHT, joints[t, 0, 2]])
             camera.SetFocalPoint(*focus)
-            camera.SetPosition(*(focus + offset + np.array([0.0, self.config.camera_height - LOOK_AT_HEIGHT, 0.0])))
+            camera.SetPosition(*(focus + offsets[t] + np.array([0.0, self.config.camera_height - LOOK_AT_HEIGHT, 0.0])))
             camera.SetViewUp(0.0, 1.0, 0.0)
             window.Render()
             window.GetPixelData(0, 0, size - 1, size - 1, 1, self._pixels, 0)

@@ -1,9 +1,11 @@
 """Sampling for users: prompts and a style reference in, joint positions (and an animation) out.
 
 A style reference is either a style's name (a held-out clip of that style from the style set's
-test split, through its cached ViViT features) or a video: our renderer's `.npz` (both views) or a
-`.npy` of frames (T, H, W, 3) uint8 (one view, used for both of the model's view slots) or
-(2, T, H, W, 3). The frames must be the size the frozen ViViT was built for.
+test split, through its cached ViViT features) or a video: a video file (`.mp4`, `.webm`, `.mov`,
+`.avi`, `.mkv`, `.gif`) of any size, rate and length, which video_file.py frames as the renderer
+frames its clips; our renderer's `.npz` (both views); or a `.npy` of uint8 frames (T, H, W, 3) or
+(2, T, H, W, 3) at the size the frozen ViViT was built for. One view (a file, a 4-dim `.npy`) is
+used for both of the model's view slots.
 """
 
 from __future__ import annotations
@@ -20,9 +22,11 @@ from .data import MAX_FRAMES, MIN_FRAMES, MotionDataset
 from .dualae import DOWNSAMPLE
 from .guidance import Guidance
 from .motion import features_to_joints
+from .config import RenderConfig
 from .render import load_video
 from .text import TextEncoder
 from .video_features import clip_features
+from .video_file import VIDEO_SUFFIXES, reference_frames
 from .vista import VISTA
 from .vivit import ViViT
 
@@ -63,33 +67,36 @@ def style_by_name(name: str, world: Path, features: dict, index: int = 0) -> Sty
     return StyleReference(name, clip_id, features[clip_id])
 
 
-def read_style_video(path: str | Path) -> np.ndarray:
-    """(2, T, H, W, 3) uint8 views from our renderer's .npz or a .npy of frames."""
+def read_style_video(path: str | Path, render: RenderConfig | None = None) -> np.ndarray:
+    """(2, T, H, W, 3) uint8 views from a video file (framed for `render`), our renderer's .npz or a .npy of frames."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"style video {path} not found")
+    if path.suffix.lower() in VIDEO_SUFFIXES:
+        frames = reference_frames(path, render)
+        return np.stack([frames, frames])  # one view stands in for both: scripts/in_the_wild.py measures the cost
     if path.suffix == ".npz":
         return load_video(path.parent, path.stem)
     if path.suffix != ".npy":
-        raise ValueError(f"style video {path}: give our renderer's .npz or a .npy of uint8 frames (T, H, W, 3)")
+        raise ValueError(f"style video {path}: give a video file ({', '.join(VIDEO_SUFFIXES)}), our renderer's .npz "
+                         "or a .npy of uint8 frames (T, H, W, 3)")
     frames = np.load(path)
     if frames.ndim == 4:
-        frames = np.stack([frames, frames])  # one view stands in for both: expect a weaker style signal
+        frames = np.stack([frames, frames])
     if frames.ndim != 5 or frames.shape[0] != 2 or frames.shape[-1] != 3:
         raise ValueError(f"style video {path} has shape {frames.shape}; expected (T, H, W, 3) or (2, T, H, W, 3)")
     return frames
 
 
-def style_from_video(path: str | Path, backbone: ViViT, batch: int = 64, device: str = "cpu") -> StyleReference:
-    """A video file through the frozen `backbone` (`batch` windows per pass)."""
-    frames = read_style_video(path)
+def style_from_frames(name: str, frames: np.ndarray, backbone: ViViT, batch: int = 64, device: str = "cpu") -> StyleReference:
+    """(2, T, H, W, 3) uint8 views through the frozen `backbone` (`batch` windows per pass)."""
     size = backbone.config.image_size
     if frames.shape[2:4] != (size, size):
-        raise ValueError(f"style video {path} has {frames.shape[2]}x{frames.shape[3]} frames; the frozen ViViT reads "
-                         f"{size}x{size}: render it with our renderer or resize it first")
+        raise ValueError(f"style video {name} has {frames.shape[2]}x{frames.shape[3]} frames; the frozen ViViT reads "
+                         f"{size}x{size}: give a video file (it is framed and resized), or resize the frames first")
     if frames.dtype != np.uint8:
-        raise ValueError(f"style video {path} has dtype {frames.dtype}; expected uint8 RGB frames")
-    return StyleReference(Path(path).stem, None, clip_features(backbone, frames, batch, device))
+        raise ValueError(f"style video {name} has dtype {frames.dtype}; expected uint8 RGB frames")
+    return StyleReference(name, None, clip_features(backbone, frames, batch, device))
 
 
 def check_request(texts: list[str], frames: list[int]) -> list[int]:

@@ -218,6 +218,14 @@ def frame_grid(frames: np.ndarray, count: int = 8, title: str = ""):
     return figure
 
 
+def save_frame_strip(frames: np.ndarray, path: str | Path, count: int = 8) -> Path:
+    """`count` evenly spaced frames of a (T, H, W, 3) uint8 video side by side, as a PNG (atomically)."""
+    picks = np.linspace(0, len(frames) - 1, count).round().astype(int)
+    buffer = io.BytesIO()
+    Image.fromarray(np.concatenate(list(np.asarray(frames)[picks]), axis=1)).save(buffer, format="PNG")
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
 def save_gif(movie: Movie, path: str | Path, fps: float) -> Path:
     """`movie` written as a GIF played at `fps` frames a second instead of its own rate, atomically
     (notebook 10's animation, until it is next re-executed with display(movie): docs/course.md)."""

@@ -13,6 +13,7 @@ from minivista.exercises import SOLUTION_MARKER, STUDENT_STUB, ExerciseMismatch,
 from minivista.metrics import fid, mean_interval
 from minivista.motion import FEATURE_GROUPS
 from minivista.skeleton import forward_kinematics
+from minivista.video_file import resample
 
 NOTEBOOKS = sorted(Path(__file__).parents[1].glob("notebooks/*.ipynb"))
 
@@ -72,6 +73,8 @@ def test_each_check_accepts_a_right_answer_and_refuses_a_wrong_one():
         (exercises.check_fid, fid, lambda generated, real: float(((generated.mean(0) - real.mean(0)) ** 2).sum())),  # means only
         (exercises.check_mean_interval, mean_interval,
          lambda values: (np.mean(values), 1.96 * np.std(values, ddof=1) / np.sqrt(len(values)))),  # the normal's 1.96
+        (exercises.check_resample, resample,
+         lambda frames, times, fps: resample(frames, np.arange(len(times)) / (len(times) / times[-1]), fps)),  # a fixed rate
     ]
     for check, right, wrong in right_and_wrong:
         assert check(right).startswith("correct")

@@ -131,6 +131,30 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
 
 
 @pytest.mark.slow
+def test_sample_reads_a_video_file_and_writes_what_the_model_saw(artifacts, tmp_path):
+    """`sample --style-video clip.mp4` at the CI scale: a style clip filmed wide and written as H.264
+    gives a motion, and the 64x64 frames the model read are written beside it."""
+    from PIL import Image
+
+    from minivista import pipeline
+    from minivista.config import RenderConfig, get_scale
+    from minivista.render import Renderer
+    from minivista.video_file import write_video
+
+    scale = get_scale("ci")
+    pipeline.vista(scale)                                   # trained by the first test, or here when run alone
+    clip_joints = np.load(sorted((pipeline.world_dir(scale) / "style" / "new_joints").glob("*.npy"))[0])
+    with Renderer(RenderConfig(resolution=120, camera_distance=8.0)) as renderer:
+        clip = write_video(tmp_path / "clip.mp4", renderer.render(clip_joints, stride=1), fps=20)
+    out = tmp_path / "walk.gif"
+    main(["sample", "--scale", "ci", "--text", "a person walks forward", "--style-video", str(clip), "--length", "80",
+          "--out", str(out), "--joints", str(tmp_path / "walk.npy")])
+    assert out.stat().st_size > 0 and np.load(tmp_path / "walk.npy").shape == (80, 22, 3)
+    strip = np.asarray(Image.open(tmp_path / "walk_reference.png"))
+    assert strip.shape == (64, 8 * 64, 3) and strip.std() > 10          # eight frames, a figure in them
+
+
+@pytest.mark.slow
 def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifacts, tmp_path):
     """Each process's torch generator starts from a seed of its own, so a network built before
     seeding differs from process to process (two 1000-step VISTAs of one seed did)."""

@@ -12,7 +12,7 @@ from minivista.guidance import Guidance
 from minivista.metrics import mpjpe
 from minivista.pipeline import trained_vista
 from minivista.sampling import (check_request, generate_features, pick_reference, read_style_video, reference_clips,
-                                style_from_video)
+                                style_from_frames)
 from minivista.vivit import ViViT
 from minivista.vista_training import load_vista
 from minivista.style_feature_classifier import StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier
@@ -46,8 +46,8 @@ def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
     backbone = ViViT("tiny")  # the ci scale's backbone: 64x64 frames
     small = tmp_path / "small.npy"
     np.save(small, np.zeros((16, 32, 32, 3), np.uint8))
-    with pytest.raises(ValueError, match="32x32 frames; the frozen ViViT reads 64x64"):
-        style_from_video(small, backbone)
+    with pytest.raises(ValueError, match="32x32 frames; the frozen ViViT reads 64x64: give a video file"):
+        style_from_frames("small", read_style_video(small), backbone)
     flat = tmp_path / "flat.npy"
     np.save(flat, np.zeros((16, 64, 64), np.uint8))
     with pytest.raises(ValueError, match="expected \\(T, H, W, 3\\)"):
@@ -55,7 +55,7 @@ def test_style_videos_of_the_wrong_size_or_shape_are_refused(tmp_path):
     floats = tmp_path / "floats.npy"
     np.save(floats, np.zeros((16, 64, 64, 3), np.float32))
     with pytest.raises(ValueError, match="uint8"):
-        style_from_video(floats, backbone)
+        style_from_frames("floats", read_style_video(floats), backbone)
     with pytest.raises(FileNotFoundError):
         read_style_video(tmp_path / "missing.npy")
     one_view = tmp_path / "one.npy"
@@ -92,6 +92,10 @@ def test_the_cli_checks_its_numbers_and_the_request_before_it_loads_a_model(tmp_
         main(["sample", "--text", "a person walks", "--style", "Robot", "--length", "50", "--checkpoint", missing])
     with pytest.raises(ValueError, match=".gif or .png"):
         main(["sample", "--text", "a person walks", "--style", "Robot", "--out", str(tmp_path / "walk.mp4"), "--checkpoint", missing])
+    corrupt = tmp_path / "clip.mp4"
+    corrupt.write_bytes(b"not a video")
+    with pytest.raises(ValueError, match="clip.mp4 cannot be read"):
+        main(["sample", "--text", "a person walks", "--style-video", str(corrupt), "--checkpoint", missing])
     with pytest.raises(SystemExit):
         main(["reproduce", "--workers", "0"])
 

@@ -1,0 +1,163 @@
+"""The in-the-wild studies of docs/in_the_wild.md: a video file as the reference, and the shifts of a real video.
+
+    python scripts/in_the_wild.py --study video-file --scale small --out docs/video_reference/small.json
+    python scripts/in_the_wild.py --study shifts --scale small --out docs/domain_shift/small.json
+
+Both read the transfer setting's test sources (their references are style test clips), the trained
+Stage 2 run and `reproduce`'s evaluators, at 2-way s = 4.5, and report transfer SRA, R-P3 (top 3),
+joint and MPJPE to the paired truth over --seeds sampling seeds (mean and Student's t half-width,
+95%), and how far each style token lies from the unshifted one (cosine distance, median over the
+references). Each prints its figures as it measures them and writes them all to --out.
+
+`video-file` (3 seeds by default) gives each reference three ways: `two views` (the renderer's
+cached front and left views), `front view twice` (as a one-view file gives it) and `video file`
+(the clip filmed by a wider camera, twice the distance, 160x160 at 20 fps, written as H.264 and
+read back by `sample --style-video`'s path). Then the training render's front view (in both slots)
+through one step of that path at a time, as token distance only: the crop's own box, the exact box
+(identity), the exact box shifted by one pixel and zoomed by 3%, a 3x3 blur, H.264 at the training
+camera.
+
+`shifts` (2 seeds by default) films every reference again under each shift of
+`minivista.domain_shift.SHIFTS`, one at a time, then all at once; the row `none` is the unshifted
+renders through the same path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from minivista import pipeline
+from minivista.atomic_io import atomic_write_json
+from minivista.config import Scale, get_scale
+from minivista.domain_shift import ALL_AT_ONCE, SHIFTS, Shift, filmed_references, token_distance, transfer_scores
+from minivista.guidance import Guidance
+from minivista.render import Renderer
+from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
+from minivista.sampling import StyleReference, read_style_video
+from minivista.video_features import clip_features
+from minivista.video_file import border_pixels, crop_and_resize, crop_boxes, figure_masks, renderer_framing, write_video
+from minivista.vista_training import load_vista
+
+GUIDANCE = Guidance("2way", 4.5)
+
+
+@dataclass
+class Study:
+    scale: Scale
+    model: object                  # the trained VISTA
+    data: object                   # its DualAE's tokens (TokenData)
+    transfer: object               # the transfer setting (evaluation_protocol.Setting)
+    references: dict               # clip id -> the two-view StyleReference of the setting
+    evaluators: object
+    text_encoder: object
+    evaluation: object             # the EvaluationConfig
+    backbone: object               # the frozen ViViT
+    joints_dir: Path               # the style set's new_joints/
+
+    def scores(self, references: dict, seeds: int) -> dict:
+        return transfer_scores(self.model, self.transfer, references, GUIDANCE, self.evaluators, self.text_encoder,
+                               self.data, self.evaluation, seeds)
+
+    def distance(self, references: dict, unshifted: dict | None = None) -> float:
+        unshifted = unshifted or self.references
+        return float(np.median([token_distance(self.model, unshifted[c], references[c]) for c in self.references]))
+
+
+def one_view_steps(front: np.ndarray, render, folder: Path, clip_id: str) -> dict[str, np.ndarray]:
+    """The training render's front view (T, H, W, 3) through each step of the file's path alone."""
+    frames, fill, size = len(front), np.median(border_pixels(front), axis=0), render.resolution
+    side, tops, lefts = crop_boxes(figure_masks(front), renderer_framing(render))
+    zeros = np.zeros(frames)
+    pixels = torch.from_numpy(front).permute(0, 3, 1, 2).float()
+    blurred = F.avg_pool2d(pixels, 3, stride=1, padding=1, count_include_pad=False).round().byte().permute(0, 2, 3, 1).numpy()
+    return {"front view through the crop": crop_and_resize(front, side, tops, lefts, size, fill),
+            "exact box": crop_and_resize(front, float(size), zeros, zeros, size, fill),
+            "exact box shifted 1 px": crop_and_resize(front, float(size), zeros, zeros + 1, size, fill),
+            "exact box zoomed 3%": crop_and_resize(front, 1.03 * size, zeros - 0.015 * size, zeros - 0.015 * size, size, fill),
+            "3x3 blur": blurred,
+            "H.264 at the training camera": read_style_video(write_video(folder / f"{clip_id}.mp4", front, fps=10), render)[0]}
+
+
+def video_file_study(study: Study, seeds: int, start: float) -> dict:
+    scale, batch = study.scale, study.scale.video.feature_batch
+    wide = replace(scale.render, resolution=160, camera_distance=2 * scale.render.camera_distance)
+    front_twice, from_file, steps = {}, {}, {}
+    with tempfile.TemporaryDirectory() as folder, Renderer(wide) as wide_camera, Renderer(scale.render) as training_camera:
+        for clip_id, reference in sorted(study.references.items()):
+            front = reference.video_features[:1]
+            front_twice[clip_id] = replace(reference, video_features=np.concatenate([front, front]))
+            joints = np.load(study.joints_dir / f"{clip_id}.npy")
+            filmed = write_video(Path(folder) / f"{clip_id}-wide.mp4", wide_camera.render(joints, "front", stride=1), fps=20)
+            from_file[clip_id] = replace(reference, video_features=clip_features(
+                study.backbone, read_style_video(filmed, scale.render), batch))
+            for step, frames in one_view_steps(training_camera.render(joints, "front"), scale.render, Path(folder), clip_id).items():
+                steps.setdefault(step, {})[clip_id] = StyleReference(reference.name, clip_id, clip_features(
+                    study.backbone, np.stack([frames, frames]), batch))
+    print(f"{len(study.references)} reference clips filmed, written and read back in {time.perf_counter() - start:.0f} s",
+          flush=True)
+    results = {"conditions": {}, "one_step_token_distance": {}}
+    for name, references in {"two views": study.references, "front view twice": front_twice, "video file": from_file}.items():
+        results["conditions"][name] = {**study.scores(references, seeds), "token_cosine_distance_median": study.distance(references)}
+        print(f"{name}: " + json.dumps(results["conditions"][name]), flush=True)
+    for step, references in steps.items():
+        results["one_step_token_distance"][step] = study.distance(references)
+        print(f"token distance, {step}: {results['one_step_token_distance'][step]:.3f}", flush=True)
+    return results
+
+
+def shift_study(study: Study, seeds: int, start: float) -> dict:
+    results, unshifted = {"shifts": {}}, None
+    for shift in (Shift("none"),) + SHIFTS + (ALL_AT_ONCE,):
+        references = filmed_references(shift, study.references, study.joints_dir, study.backbone, study.scale.render,
+                                       study.scale.video.feature_batch)
+        unshifted = unshifted or references
+        changed = {k: v for k, v in asdict(shift).items() if k != "name" and v != getattr(Shift("none"), k)}
+        results["shifts"][shift.name] = {"shift": changed, **study.scores(references, seeds),
+                                         "token_cosine_distance_median": study.distance(references, unshifted)}
+        print(f"{shift.name}: " + json.dumps(results["shifts"][shift.name]), flush=True)
+    return results
+
+
+STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2)}  # name: (function, default seeds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--study", choices=sorted(STUDIES), required=True)
+    parser.add_argument("--scale", default="small")
+    parser.add_argument("--seed", type=int, default=0, help="the world's seed")
+    parser.add_argument("--run", type=Path, default=None, help="a Stage 2 run folder (default: the scale's trained run)")
+    parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2)")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    function, default_seeds = STUDIES[args.study]
+    seeds = args.seeds or default_seeds
+    scale = get_scale(args.scale, args.seed)
+    start = time.perf_counter()
+    run = args.run or pipeline.vista_run_dir(scale)
+    print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds 0..{seeds - 1} "
+          f"threads={torch.get_num_threads()}", flush=True)
+    data, settings = data_and_settings(scale, "VISTA", "cpu")
+    transfer = settings["transfer"]
+    study = Study(scale, load_vista(run / "checkpoint.pt").eval(), data, transfer, {r.clip_id: r for r in transfer.references},
+                  process_evaluators(scale, "cpu"), process_text_encoder(scale), pipeline.evaluation_config(scale),
+                  pipeline.backbone(scale)[0], pipeline.world_dir(scale) / "style" / "new_joints")
+    results = {"study": args.study, "scale": scale.name, "seed": scale.seed, "run": str(run), "guidance": asdict(GUIDANCE),
+               "seeds": seeds, "references": len(study.references), "prompts": len(transfer.texts),
+               **function(study, seeds, start)}
+    results["seconds"] = round(time.perf_counter() - start, 1)
+    atomic_write_json(args.out, results)
+    print(f"wrote {args.out} in {results['seconds']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
