@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from .config import RenderConfig
 from .evaluation_protocol import sample_setting, summarise
 from .render import VIEWS, Renderer
-from .sampling import StyleReference
+from .sampling import StyleReference, reference_token
 from .skeleton import FPS
 from .video_features import clip_features
 
@@ -38,7 +38,7 @@ BACKDROP_THRESHOLD = 12   # 0-255: a pixel this close to the backdrop colour is 
 
 @dataclass(frozen=True)
 class Shift:
-    name: str
+    name: str                              # what the study calls it
     camera_distance: float | None = None   # m from the root (training: 4.6)
     camera_height: float | None = None     # m above the floor (training: 1.05)
     azimuth: float = 0.0                   # degrees the camera is turned about the body, toward its left
@@ -53,6 +53,7 @@ class Shift:
     single_view: bool = False              # the front view in both of the model's view slots
 
     def render_config(self, base: RenderConfig) -> RenderConfig:
+        """`base` with this shift's camera, limbs, body colour and backdrop where it sets them."""
         changed = {f.name: getattr(self, f.name) for f in fields(RenderConfig)
                    if hasattr(self, f.name) and getattr(self, f.name) is not None}
         return replace(base, **changed)
@@ -143,11 +144,9 @@ def filmed_references(shift: Shift, references: dict[str, StyleReference], joint
                 for clip_id, reference in references.items()}
 
 
-@torch.no_grad()
 def token_distance(model, reference: StyleReference, other: StyleReference) -> float:
     """Cosine distance between the style tokens that `model` makes of two references (0: the same direction)."""
-    tokens = [model.style_token(model.pooled_video(torch.from_numpy(r.video_features)[None]))[0] for r in (reference, other)]
-    return float(1 - F.cosine_similarity(*tokens, dim=0))
+    return float(1 - F.cosine_similarity(reference_token(model, reference), reference_token(model, other), dim=0))
 
 
 def transfer_scores(model, transfer, references: dict[str, StyleReference], guidance, evaluators, text_encoder, data,

@@ -175,6 +175,11 @@ def embed_motions(model: TextMotionEvaluator, motions: list[np.ndarray], batch: 
 
 
 @torch.no_grad()
-def classify_styles(model: StyleEvaluator, motions: list[np.ndarray], batch: int = 256, device: str = "cpu") -> np.ndarray:
-    return np.concatenate([model(*pad(motions[k:k + batch], device)).argmax(1).cpu().numpy()
+def style_probabilities(model: StyleEvaluator, motions: list[np.ndarray], batch: int = 256, device: str = "cpu") -> np.ndarray:
+    """(N, styles): the evaluator's softmax over styles for each motion."""
+    return np.concatenate([F.softmax(model(*pad(motions[k:k + batch], device)), dim=1).cpu().numpy()
                            for k in range(0, len(motions), batch)])
+
+
+def classify_styles(model: StyleEvaluator, motions: list[np.ndarray], batch: int = 256, device: str = "cpu") -> np.ndarray:
+    return style_probabilities(model, motions, batch, device).argmax(1)

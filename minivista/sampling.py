@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .config import RenderConfig
 from .data import MAX_FRAMES, MIN_FRAMES, MotionDataset
 from .dualae import DOWNSAMPLE
 from .guidance import Guidance
 from .motion import features_to_joints
-from .config import RenderConfig
 from .render import load_video
 from .text import TextEncoder
 from .video_features import clip_features
@@ -112,6 +112,13 @@ def check_request(texts: list[str], frames: list[int]) -> list[int]:
 
 
 @torch.no_grad()
+def reference_token(model: VISTA, reference: StyleReference, device: str = "cpu") -> torch.Tensor:
+    """(S,) the style token `model` makes of a reference's video features."""
+    video = torch.from_numpy(reference.video_features)[None].to(device)
+    return model.style_token(model.pooled_video(video))[0]
+
+
+@torch.no_grad()
 def generate_features(model, text_encoder: TextEncoder, texts: list[str], references: list[StyleReference | None],
                       frames: list[int], guidance: Guidance, seed: int, temperature: float = 1.0,
                       device: str = "cpu") -> list[torch.Tensor]:
@@ -126,13 +133,8 @@ def generate_features(model, text_encoder: TextEncoder, texts: list[str], refere
     if not isinstance(model, VISTA):  # a baseline (baselines/) turns the references' features into its own condition
         features = [None if r is None else r.video_features for r in references]
         return [m.float().cpu() for m in model.generate_from_references(text, features, lengths, guidance, temperature, generator)]
-    tokens = []
-    for reference in references:
-        if reference is None:
-            tokens.append(torch.zeros(model.config.style_dim, device=device))
-        else:
-            video = torch.from_numpy(reference.video_features)[None].to(device)
-            tokens.append(model.style_token(model.pooled_video(video))[0])
+    tokens = [torch.zeros(model.config.style_dim, device=device) if reference is None else reference_token(model, reference, device)
+              for reference in references]
     # float(): under bf16 autocast (evaluation_protocol.py) the decoder's output is bf16
     return [m.float().cpu() for m in model.generate(text, torch.stack(tokens), lengths, guidance, temperature, generator)]
 

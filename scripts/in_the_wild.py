@@ -2,6 +2,7 @@
 
     python scripts/in_the_wild.py --study video-file --scale small --out docs/video_reference/small.json
     python scripts/in_the_wild.py --study shifts --scale small --out docs/domain_shift/small.json
+    python scripts/in_the_wild.py --study blend --scale small --out docs/blend/small.json
 
 Both read the transfer setting's test sources (their references are style test clips), the trained
 Stage 2 run and `reproduce`'s evaluators, at 2-way s = 4.5, and report transfer SRA, R-P3 (top 3),
@@ -20,6 +21,11 @@ camera.
 `shifts` (2 seeds by default) films every reference again under each shift of
 `minivista.domain_shift.SHIFTS`, one at a time, then all at once; the row `none` is the unshifted
 renders through the same path.
+
+`blend` walks the straight line between two references' style tokens (minivista/blend.py) for four
+pairs (Aeroplane to Robot, Chicken to Superman, Old to Proud, Drunk to neutral), at nine weights,
+on the first 12 transfer prompts: the evaluator's mean probability of each end's style at each
+weight, under sampling seed 0 and (its noise) seed 1, and the smoothness verdict.
 """
 
 from __future__ import annotations
@@ -37,12 +43,13 @@ import torch.nn.functional as F
 
 from minivista import pipeline
 from minivista.atomic_io import atomic_write_json
+from minivista.blend import blend_tokens, path_probabilities, path_smoothness
 from minivista.config import Scale, get_scale
 from minivista.domain_shift import ALL_AT_ONCE, SHIFTS, Shift, filmed_references, token_distance, transfer_scores
 from minivista.guidance import Guidance
 from minivista.render import Renderer
 from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
-from minivista.sampling import StyleReference, read_style_video
+from minivista.sampling import StyleReference, read_style_video, reference_token
 from minivista.video_features import clip_features
 from minivista.video_file import border_pixels, crop_and_resize, crop_boxes, figure_masks, renderer_framing, write_video
 from minivista.vista_training import load_vista
@@ -127,7 +134,35 @@ def shift_study(study: Study, seeds: int, start: float) -> dict:
     return results
 
 
-STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2)}  # name: (function, default seeds)
+BLEND_PAIRS = (("Aeroplane", "Robot"), ("Chicken", "Superman"), ("Old", "Proud"), ("Drunk", "neutral"))
+BLEND_STEPS, BLEND_PROMPTS = 9, 12
+
+
+def blend_study(study: Study, seeds: int, start: float) -> dict:
+    if seeds < 2:
+        raise SystemExit("the blend study needs two sampling seeds: the second one is its noise")
+    weights = np.linspace(0, 1, BLEND_STEPS)
+    texts, frames = study.transfer.texts[:BLEND_PROMPTS], study.transfer.frames[:BLEND_PROMPTS]
+    text = study.text_encoder.encode(texts)
+    lengths = [n // 4 for n in frames]
+    results = {"weights": weights.tolist(), "prompts": texts, "pairs": {}}
+    for style_a, style_b in BLEND_PAIRS:
+        ends = [reference_token(study.model, pipeline.style_reference(name, study.scale)) for name in (style_a, style_b)]
+        tokens = blend_tokens(*ends, weights)
+        columns = [study.data.styles.index(name) for name in (style_a, style_b)]
+        means = [path_probabilities(study.model, study.evaluators.style, text, lengths, tokens, GUIDANCE, seed)[..., columns].mean(1)
+                 for seed in range(seeds)]                                  # per seed: (K, 2), p_A and p_B
+        results["pairs"][f"{style_a} -> {style_b}"] = {
+            "p_a": [m[:, 0].tolist() for m in means], "p_b": [m[:, 1].tolist() for m in means],
+            **path_smoothness(means[0][:, 1], weights, means[1][:, 1])}
+        print(f"{style_a} -> {style_b}: p_b seed 0 {np.round(means[0][:, 1], 3).tolist()}; "
+              + json.dumps({k: v for k, v in results["pairs"][f"{style_a} -> {style_b}"].items() if k not in ("p_a", "p_b")}),
+              flush=True)
+    print(f"blend study in {time.perf_counter() - start:.0f} s", flush=True)
+    return results
+
+
+STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2), "blend": (blend_study, 2)}  # name: (function, default seeds)
 
 
 def main() -> None:
@@ -136,7 +171,7 @@ def main() -> None:
     parser.add_argument("--scale", default="small")
     parser.add_argument("--seed", type=int, default=0, help="the world's seed")
     parser.add_argument("--run", type=Path, default=None, help="a Stage 2 run folder (default: the scale's trained run)")
-    parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2)")
+    parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2, blend 2)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     function, default_seeds = STUDIES[args.study]
