@@ -34,13 +34,14 @@ def blend_tokens(token_a: torch.Tensor, token_b: torch.Tensor, weights: np.ndarr
 @torch.no_grad()
 def path_probabilities(model, evaluator, text: torch.Tensor, lengths: list[int], tokens: torch.Tensor, guidance,
                        seed: int) -> np.ndarray:
-    """(K, P, styles): the evaluator's style probabilities of P prompts' motions (`text` (P, C) embeddings,
-    `lengths` in tokens) sampled with each of the K `tokens`, every one from `seed`."""
+    """(K, P, styles): the evaluator's style probabilities of P prompts' motions (`text` (P, C) embeddings
+    on the model's device, `lengths` in tokens) sampled with each of the K `tokens`, every one from
+    `seed`; the evaluator reads them on the CPU."""
     out = []
-    for token in tokens:
-        generator = torch.Generator().manual_seed(seed)
+    for token in tokens.to(text.device):
+        generator = torch.Generator(text.device).manual_seed(seed)   # on the model's device, as sampling.py draws
         motions = model.generate(text, token.expand(len(text), -1), lengths, guidance, generator=generator)
-        out.append(style_probabilities(evaluator, [m.float().numpy() for m in motions]))
+        out.append(style_probabilities(evaluator, [m.float().cpu().numpy() for m in motions]))
     return np.stack(out)
 
 

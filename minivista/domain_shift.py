@@ -146,7 +146,8 @@ def filmed_references(shift: Shift, references: dict[str, StyleReference], joint
 
 def token_distance(model, reference: StyleReference, other: StyleReference) -> float:
     """Cosine distance between the style tokens that `model` makes of two references (0: the same direction)."""
-    return float(1 - F.cosine_similarity(reference_token(model, reference), reference_token(model, other), dim=0))
+    device = str(next(model.parameters()).device)
+    return float(1 - F.cosine_similarity(reference_token(model, reference, device), reference_token(model, other, device), dim=0))
 
 
 def transfer_scores(model, transfer, references: dict[str, StyleReference], guidance, evaluators, text_encoder, data,
