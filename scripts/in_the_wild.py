@@ -49,7 +49,7 @@ from minivista.domain_shift import ALL_AT_ONCE, SHIFTS, Shift, filmed_references
 from minivista.guidance import Guidance
 from minivista.render import Renderer
 from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
-from minivista.sampling import StyleReference, read_style_video, reference_token
+from minivista.sampling import StyleReference, check_request, read_style_video, reference_token
 from minivista.video_features import clip_features
 from minivista.video_file import border_pixels, crop_and_resize, crop_boxes, figure_masks, renderer_framing, write_video
 from minivista.vista_training import load_vista
@@ -144,7 +144,7 @@ def blend_study(study: Study, seeds: int, start: float) -> dict:
     weights = np.linspace(0, 1, BLEND_STEPS)
     texts, frames = study.transfer.texts[:BLEND_PROMPTS], study.transfer.frames[:BLEND_PROMPTS]
     text = study.text_encoder.encode(texts)
-    lengths = [n // 4 for n in frames]
+    lengths = check_request(texts, frames)                                   # frames -> tokens
     results = {"weights": weights.tolist(), "prompts": texts, "pairs": {}}
     for style_a, style_b in BLEND_PAIRS:
         ends = [reference_token(study.model, pipeline.style_reference(name, study.scale)) for name in (style_a, style_b)]
