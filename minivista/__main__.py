@@ -111,12 +111,13 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
     return summary
 
 
-def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None, randomise: bool = False) -> dict:
     from . import pipeline
     from .dualae_training import evaluate, summary_line
 
     scale = get_scale(scale_name, seed)
-    trainer, data = pipeline.dualae_run(scale, device=device, progress=True, out=out)
+    trainer, data = (pipeline.randomised_dualae_run if randomise else pipeline.dualae_run)(scale, device=device, progress=True,
+                                                                                          out=out)
     metrics = evaluate(trainer.inference_model, data, "test", device)
     print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
                       "skipped_steps": trainer.skipped}, indent=2))
@@ -124,11 +125,12 @@ def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Pa
     return metrics
 
 
-def train_command(scale_name: str | None, seed: int, device: str, out: Path | None) -> dict:
+def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, randomise: bool = False) -> dict:
     from . import pipeline
 
     scale = get_scale(scale_name, seed)
-    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=True)
+    stage1 = pipeline.randomised_dualae_run(scale, device, progress=True)[0].checkpoint if randomise else None
+    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=True, stage1_checkpoint=stage1)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
               "skipped_steps": trainer.skipped, **report, "last_losses": last}
@@ -284,6 +286,10 @@ def style_scales(text: str) -> list[float]:
     return scales
 
 
+RANDOMISE_HELP = ("Stage 1 with domain randomisation (each training clip filmed twice more, as a video file's path shifts it) "
+                  "and view dropout, for references unlike the renders (docs/in_the_wild.md)")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m minivista")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -301,11 +307,13 @@ def main(argv=None) -> None:
         command.add_argument("--seed", type=int, default=0)
         command.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         command.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
+    commands.choices["train-dualae"].add_argument("--randomise", action="store_true", help=RANDOMISE_HELP)
     train = commands.add_parser("train", help="train VISTA (Stage 2; Stage 1 first if missing)")
     train.add_argument("--scale", choices=sorted(SCALES), default=None)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     train.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
+    train.add_argument("--randomise", action="store_true", help=RANDOMISE_HELP + "; Stage 2 then trains on its tokens")
     sample = commands.add_parser("sample", help="generate a motion from a prompt and a style reference")
     sample.add_argument("--text", required=True)
     reference = sample.add_mutually_exclusive_group(required=True)
@@ -366,9 +374,9 @@ def main(argv=None) -> None:
     elif args.command == "features":
         features_command(args.scale, args.seed, args.device)
     elif args.command == "train-dualae":
-        train_dualae_command(args.scale, args.seed, args.device, args.out)
+        train_dualae_command(args.scale, args.seed, args.device, args.out, args.randomise)
     elif args.command == "train":
-        train_command(args.scale, args.seed, args.device, args.out)
+        train_command(args.scale, args.seed, args.device, args.out, args.randomise)
     elif args.command == "sample":
         sample_command(args)
     elif args.command == "evaluate":

@@ -35,6 +35,11 @@ class Stage1Config:
     # so 40-frame crops alone teach them only positions near a sequence's edge: decoding a whole
     # clip then overshoots the root's speed by 16%. Long crops come from clips that long.
     crop_frames: tuple = (40, 96)
+    # Domain randomisation (domain_randomisation.py; off in the paper's recipe): each paired crop reads
+    # its clip's clean features or one of this many randomised filmings, uniformly.
+    randomised_copies: int = 0
+    randomisation: str = "file-path"   # which ranges the filmings are drawn from (domain_randomisation.RANGES)
+    view_dropout: float = 0.0          # share of paired crops given the front view in both view slots
 
 
 STAGE1_PRESETS = {
@@ -54,6 +59,7 @@ class TrainingClip:
     motion: np.ndarray                 # (T, 67) normalised features
     video: np.ndarray | None = None    # (2, ceil(T/4), D) cached ViViT steps
     style: int = -1                    # index into Stage1Data.styles
+    randomised: np.ndarray | None = None  # (copies, 2, ceil(T/4), D): the clip filmed at random (training clips)
 
 
 @dataclass
@@ -64,9 +70,10 @@ class Stage1Data:
     style: dict[str, list[TrainingClip]]    # split -> paired clips
 
 
-def load_data(world: Path, features: dict) -> Stage1Data:
+def load_data(world: Path, features: dict, randomised: dict | None = None) -> Stage1Data:
     """Both sets of the `world` folder through `MotionDataset`, the loader that reads real HumanML3D and
-    100STYLE too; the style set's clips paired with their cached video `features` (clip id -> (2, S, D))."""
+    100STYLE too; the style set's clips paired with their cached video `features` (clip id -> (2, S, D))
+    and, where given, their `randomised` filmings (clip id -> (copies, 2, S, D), training clips)."""
     world = Path(world)
     styles = json.loads((world / "world.json").read_text())["styles"]
     normalizer = Normalizer.load(world / "content")  # one feature space for every set
@@ -76,15 +83,20 @@ def load_data(world: Path, features: dict) -> Stage1Data:
         for split in ("train", "val", "test"):
             clips = MotionDataset(world / dataset, split, known_styles=tuple(styles))
             splits[split] = [TrainingClip(clip.id, normalizer.normalize(clip.features).astype(np.float32),
-                                          features[clip.id] if with_video else None, styles.index(clip.style))
+                                          features[clip.id] if with_video else None, styles.index(clip.style),
+                                          (randomised or {}).get(clip.id) if with_video else None)
                              for clip in clips]
         return splits
 
     return Stage1Data(normalizer, styles, read("content", False), read("style", True))
 
 
-def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random.Generator, with_video: bool):
-    """Random aligned crops: motion (B, frames, 67), video (B, 2, frames/4, D), styles (B,)."""
+def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random.Generator, with_video: bool,
+               randomised: bool = False, view_dropout: float = 0.0):
+    """Random aligned crops: motion (B, frames, 67), video (B, 2, frames/4, D), styles (B,).
+
+    `randomised`: each crop's video is the clean features or one of the clip's randomised filmings,
+    uniformly; `view_dropout`: that share of crops has the front view in both slots."""
     picks = [clips[int(i)] for i in rng.integers(len(clips), size=size)]
     steps = frames // DOWNSAMPLE
     motions, videos = [], []
@@ -96,7 +108,13 @@ def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random
             motion = np.concatenate([motion, np.repeat(motion[-1:], frames - len(motion), axis=0)])
         motions.append(motion)
         if with_video:
-            video = clip.video[:, start:start + steps]
+            source = clip.video
+            if randomised:
+                version = int(rng.integers(len(clip.randomised) + 1))        # 0: the clean render
+                source = clip.video if version == 0 else clip.randomised[version - 1]
+            video = source[:, start:start + steps]
+            if view_dropout and rng.random() < view_dropout:
+                video = np.stack([video[0], video[0]])
             if video.shape[1] < steps:
                 video = np.concatenate([video, np.repeat(video[:, -1:], steps - video.shape[1], axis=1)], axis=1)
             videos.append(video)
@@ -106,16 +124,32 @@ def crop_batch(clips: list[TrainingClip], size: int, frames: int, rng: np.random
     return motion, torch.from_numpy(np.stack(videos)), torch.tensor([c.style for c in picks])
 
 
-def video_statistics(clips: list[TrainingClip]) -> tuple[np.ndarray, np.ndarray]:
-    """Per view and channel mean and std, (V, D) each, of the training clips' video features."""
-    steps = np.concatenate([clip.video for clip in clips], axis=1)    # (V, all steps, D)
+def video_statistics(clips: list[TrainingClip], randomised: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per view and channel mean and std, (V, D) each, of the training clips' video features; with
+    `randomised`, over their randomised filmings too. The clean renders share one backdrop and light,
+    so their features vary little (std about 0.04 a channel against 0.7 over the wild filmings): scaled
+    by the clean std alone, a wild filming reaches the encoder at 24 standard deviations."""
+    versions = [[clip.video] + (list(clip.randomised) if randomised else []) for clip in clips]
+    steps = np.concatenate([video for clip_versions in versions for video in clip_versions], axis=1)   # (V, all steps, D)
     return steps.mean(axis=1), steps.std(axis=1) + 1e-6
+
+
+def described(config: Stage1Config) -> dict:
+    """The config as a run records it (JSON types). The randomisation fields came after the first runs;
+    off (at their defaults) they are left out, so those runs keep their names and resume."""
+    description = json.loads(json.dumps(asdict(config)))
+    if not config.randomised_copies:
+        del description["randomisation"]
+    for name in ("randomised_copies", "view_dropout"):
+        if description[name] == getattr(Stage1Config, name):
+            del description[name]
+    return description
 
 
 def run_name(config: Stage1Config, name: str = "dualae") -> str:
     """A run's folder name: `name` and 8 hex digits of its config (training seed and device aside),
     so that a changed config trains afresh."""
-    return f"{name}-{cache_key(asdict(replace(config, train=replace(config.train, seed=0, device='cpu'))), 8)}"
+    return f"{name}-{cache_key(described(replace(config, train=replace(config.train, seed=0, device='cpu'))), 8)}"
 
 
 def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbone_key: str, seed: int = 0,
@@ -125,13 +159,18 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
     `backbone_key` names the frozen features the data holds (recorded in the checkpoint)."""
     config = replace(config, train=replace(config.train, device=device, seed=seed))
     video_dim = data.style["train"][0].video.shape[-1]
+    if config.randomised_copies and any(c.randomised is None or len(c.randomised) != config.randomised_copies
+                                        for c in data.style["train"]):
+        raise ValueError(f"the config asks for {config.randomised_copies} randomised filmings of every training clip and the data "
+                         "lacks them: load it with pipeline.dualae_data(scale, config=config)")
     dualae_config = replace(config.dualae, num_styles=len(data.styles), video_dim=video_dim)
     torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
-    model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std, *video_statistics(data.style["train"]))
+    model = DualAE(dualae_config, data.normalizer.mean, data.normalizer.std,
+                   *video_statistics(data.style["train"], config.randomised_copies > 0))
     discriminator = Discriminator(dualae_config)
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
     trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt",
-                      run_config={"stage1": json.loads(json.dumps(asdict(replace(config, train=None)))),
+                      run_config={"stage1": described(replace(config, train=None)),
                                   "backbone_key": backbone_key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},
                       extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
     rng = np.random.default_rng([seed, trainer.step])
@@ -148,7 +187,8 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
         frames = config.crop_frames[index % len(config.crop_frames)]
         motion_pool, video_pool = pools[frames]
         motion = crop_batch(motion_pool, config.motion_batch, frames, rng, False).to(device_)
-        video_motion, video, styles = (t.to(device_) for t in crop_batch(video_pool, config.video_batch, frames, rng, True))
+        video_motion, video, styles = (t.to(device_) for t in crop_batch(video_pool, config.video_batch, frames, rng, True,
+                                                                        config.randomised_copies > 0, config.view_dropout))
         return dualae_losses(model, discriminator, motion, video_motion, video, styles, progress_fraction,
                              decode_video=bool(rng.integers(2)))
 

@@ -5,6 +5,7 @@
     renders     videos/style/                        render.py: both views of every style-set clip
     backbone    vivit/                               video_features.py: the frozen ViViT
     features    features/KEY/                        video_features.py: its features of every style clip
+    randomised  features/KEY/style-randomised-K.npz  domain_randomisation.py: training clips filmed at random (opt-in)
     dualae      runs/dualae-TAG/                     dualae_training.py: Stage 1
     tokens      text/                                tokens.py: both sets as the DualAE's tokens, captions embedded
     classifier  classifiers/                         vista_training.py: Stage 2's training-only style classifier
@@ -22,7 +23,7 @@ made the artifact, so a changed config or weight builds afresh.
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict
+from dataclasses import asdict, replace
 import os
 from pathlib import Path
 
@@ -30,6 +31,8 @@ from .atomic_io import cache_key
 from .baselines.lora_mdm import LORA_MDM_PRESETS, load_lora_mdm, train_lora_mdm
 from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, train_smoodi
 from .config import Scale
+from .data import read_meta
+from .domain_randomisation import RANGES, randomised_features as film_at_random, randomised_key
 from .guidance import Guidance
 from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
 from .evaluation_protocol import EVALUATION_PRESETS, EvaluationConfig, Evaluators, evaluators_for, settings_for
@@ -70,8 +73,14 @@ def video_dir(scale: Scale, dataset: str = "style") -> Path:
     return artifact_dir(scale) / "videos" / dataset
 
 
-def stage1_config(scale: Scale) -> Stage1Config:
-    return STAGE1_PRESETS[scale.name]
+# Domain randomisation, the remedy of docs/in_the_wild.md §6 (off in the paper's recipe): randomised
+# filmings of each training clip beside its clean render, and the share of crops given one view.
+RANDOMISATION = {"randomised_copies": 2, "randomisation": "file-path", "view_dropout": 0.25}
+
+
+def stage1_config(scale: Scale, randomised: bool = False) -> Stage1Config:
+    """The scale's Stage 1 preset; `randomised`: with domain randomisation and view dropout."""
+    return replace(STAGE1_PRESETS[scale.name], **RANDOMISATION) if randomised else STAGE1_PRESETS[scale.name]
 
 
 def stage2_config(scale: Scale) -> Stage2Config:
@@ -180,8 +189,24 @@ def _loaded_features(scale: Scale, folder: Path, device: str, progress: bool) ->
     return key, load_features(path, key)
 
 
-def dualae_data(scale: Scale, device: str = "cpu", progress: bool = False) -> Stage1Data:
-    return load_data(world_dir(scale), style_set_features(scale, device, progress))
+def randomised_features(scale: Scale, copies: int, ranges: str = "file-path", device: str = "cpu", progress: bool = False) -> dict:
+    """Clip id -> (copies, 2, S, D): the style set's training clips filmed `copies` times at random under
+    `RANGES[ranges]`, cached beside their clean features."""
+    model, report = backbone(scale, device, progress)
+    key = report["keys"][report["choice"]]
+    randomised = randomised_key(key, copies, scale.seed, RANGES[ranges])
+    ids = [m["id"] for m in read_meta(world_dir(scale) / "style") if m["split"] == "train"]
+    return film_at_random(model, ids, world_dir(scale) / "style" / "new_joints", scale.render, copies, scale.seed,
+                          feature_path(artifact_dir(scale) / "features", key, f"style-randomised-{randomised}"), randomised,
+                          RANGES[ranges], scale.video.feature_batch, device, progress)
+
+
+def dualae_data(scale: Scale, device: str = "cpu", progress: bool = False, config: Stage1Config | None = None) -> Stage1Data:
+    """Stage 1's data; with the randomised filmings where `config` asks for them."""
+    config = config or stage1_config(scale)
+    randomised = randomised_features(scale, config.randomised_copies, config.randomisation, device, progress) \
+        if config.randomised_copies else None
+    return load_data(world_dir(scale), style_set_features(scale, device, progress), randomised)
 
 
 def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "dualae", device: str = "cpu",
@@ -190,9 +215,15 @@ def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "du
     `data` (from an earlier call) saves reloading the sets when several variants are trained."""
     config = config or stage1_config(scale)
     key, _ = _loaded_features(scale, artifact_dir(scale), device, progress)
-    data = data or dualae_data(scale, device, progress)
+    data = data or dualae_data(scale, device, progress, config)
     trainer = train_dualae(config, data, out or dualae_run_dir(scale, name, config), key, scale.seed, device, progress)
     return trainer, data
+
+
+def randomised_dualae_run(scale: Scale, device: str = "cpu", progress: bool = False, out: Path | None = None):
+    """Stage 1 with domain randomisation and view dropout (`stage1_config(scale, randomised=True)`),
+    as `dualae_run` trains the default one: (trainer, data)."""
+    return dualae_run(scale, stage1_config(scale, randomised=True), "dualae-randomised", device, progress, out=out)
 
 
 def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
@@ -238,6 +269,15 @@ def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | No
     trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint, scale.seed, device, progress,
                                   snapshot_every, until, trunk)
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
+
+
+def randomised_runs(scale: Scale, device: str = "cpu", progress: bool = False):
+    """The remedy's two stages, trained where missing (Stage 1 with domain randomisation and view
+    dropout, Stage 2 on its tokens, each with the scale's presets otherwise): (the Stage 1
+    checkpoint, Stage 2's trainer, its tokens)."""
+    stage1, _ = randomised_dualae_run(scale, device, progress)
+    stage2, data, _ = vista(scale, device=device, progress=progress, stage1_checkpoint=stage1.checkpoint)
+    return stage1.checkpoint, stage2, data
 
 
 def baseline(scale: Scale, method: str, device: str = "cpu", progress: bool = False, data: TokenData | None = None,

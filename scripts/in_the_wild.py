@@ -3,6 +3,9 @@
     python scripts/in_the_wild.py --study video-file --scale small --out docs/video_reference/small.json
     python scripts/in_the_wild.py --study shifts --scale small --out docs/domain_shift/small.json
     python scripts/in_the_wild.py --study blend --scale small --out docs/blend/small.json
+    python scripts/in_the_wild.py --study probe --scale small --out docs/domain_shift/probe-small.json
+    python scripts/in_the_wild.py --study stage1 --scale small --out docs/domain_shift/stage1-small.json
+    python scripts/in_the_wild.py --study shifts --remedy --scale small --out docs/domain_shift/randomised-small.json
 
 Both read the transfer setting's test sources (their references are style test clips), the trained
 Stage 2 run and `reproduce`'s evaluators, at 2-way s = 4.5, and report transfer SRA, R-P3 (top 3),
@@ -22,6 +25,18 @@ camera.
 `minivista.domain_shift.SHIFTS`, one at a time, then all at once; the row `none` is the unshifted
 renders through the same path.
 
+`probe` asks whether the frozen backbone can see the style through randomised filmings at all:
+a linear probe of style on its features of 270 training clips, each filmed once under one family
+of a wild draw (geometry, picture, appearance: minivista.domain_randomisation.FAMILIES), under the
+whole wild draw, under the file-path preset, and unfilmed (clean); 72% of the clips train it.
+
+`stage1` films the references under the same shifts and reads them with Stage 1 alone, the default
+DualAE beside the domain-randomised one (pipeline.randomised_runs): the share whose style the
+DualAE's own style head names, and how far its style token moves. No sampling.
+
+`--remedy` runs a study on the domain-randomised runs instead of the default ones (trained first
+where missing: about 10 min of renders and features, then both stages).
+
 `blend` walks the straight line between two references' style tokens (minivista/blend.py) for four
 pairs (Aeroplane to Robot, Chicken to Superman, Old to Proud, Drunk to neutral), at nine weights,
 on the first 12 transfer prompts: the evaluator's mean probability of each end's style at each
@@ -39,19 +54,23 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from minivista import pipeline
 from minivista.atomic_io import atomic_write_json
 from minivista.blend import blend_tokens, path_probabilities, path_smoothness
 from minivista.config import Scale, get_scale
-from minivista.domain_shift import ALL_AT_ONCE, SHIFTS, Shift, filmed_references, token_distance, transfer_scores
+from minivista.domain_shift import (ALL_AT_ONCE, SHIFTS, Shift, file_path_steps, filmed_references, stage1_reading,
+                                    token_distance, transfer_scores)
+from minivista.data import read_meta
+from minivista.domain_randomisation import FAMILIES, FILE_PATH, family_shift, filmed_style_probe, random_shift
+from minivista.dualae_training import load_dualae
 from minivista.guidance import Guidance
 from minivista.render import Renderer
-from minivista.reproduce import data_and_settings, process_evaluators, process_text_encoder
+from minivista.reproduce import prepared_data, process_evaluators, process_text_encoder
 from minivista.sampling import StyleReference, check_request, read_style_video, reference_token
 from minivista.video_features import clip_features
-from minivista.video_file import border_pixels, crop_and_resize, crop_boxes, figure_masks, renderer_framing, write_video
+from minivista.video_file import write_video
+from minivista.training import load_checkpoint
 from minivista.vista_training import load_vista
 
 GUIDANCE = Guidance("2way", 4.5)
@@ -79,21 +98,6 @@ class Study:
         return float(np.median([token_distance(self.model, unshifted[c], references[c]) for c in self.references]))
 
 
-def one_view_steps(front: np.ndarray, render, folder: Path, clip_id: str) -> dict[str, np.ndarray]:
-    """The training render's front view (T, H, W, 3) through each step of the file's path alone."""
-    frames, fill, size = len(front), np.median(border_pixels(front), axis=0), render.resolution
-    side, tops, lefts = crop_boxes(figure_masks(front), renderer_framing(render))
-    zeros = np.zeros(frames)
-    pixels = torch.from_numpy(front).permute(0, 3, 1, 2).float()
-    blurred = F.avg_pool2d(pixels, 3, stride=1, padding=1, count_include_pad=False).round().byte().permute(0, 2, 3, 1).numpy()
-    return {"front view through the crop": crop_and_resize(front, side, tops, lefts, size, fill),
-            "exact box": crop_and_resize(front, float(size), zeros, zeros, size, fill),
-            "exact box shifted 1 px": crop_and_resize(front, float(size), zeros, zeros + 1, size, fill),
-            "exact box zoomed 3%": crop_and_resize(front, 1.03 * size, zeros - 0.015 * size, zeros - 0.015 * size, size, fill),
-            "3x3 blur": blurred,
-            "H.264 at the training camera": read_style_video(write_video(folder / f"{clip_id}.mp4", front, fps=10), render)[0]}
-
-
 def video_file_study(study: Study, seeds: int, start: float) -> dict:
     scale, batch = study.scale, study.scale.video.feature_batch
     wide = replace(scale.render, resolution=160, camera_distance=2 * scale.render.camera_distance)
@@ -106,7 +110,7 @@ def video_file_study(study: Study, seeds: int, start: float) -> dict:
             filmed = write_video(Path(folder) / f"{clip_id}-wide.mp4", wide_camera.render(joints, "front", stride=1), fps=20)
             from_file[clip_id] = replace(reference, video_features=clip_features(
                 study.backbone, read_style_video(filmed, scale.render), batch))
-            for step, frames in one_view_steps(training_camera.render(joints, "front"), scale.render, Path(folder), clip_id).items():
+            for step, frames in file_path_steps(training_camera.render(joints, "front"), scale.render, Path(folder), clip_id).items():
                 steps.setdefault(step, {})[clip_id] = StyleReference(reference.name, clip_id, clip_features(
                     study.backbone, np.stack([frames, frames]), batch))
     print(f"{len(study.references)} reference clips filmed, written and read back in {time.perf_counter() - start:.0f} s",
@@ -121,16 +125,58 @@ def video_file_study(study: Study, seeds: int, start: float) -> dict:
     return results
 
 
-def shift_study(study: Study, seeds: int, start: float) -> dict:
-    results, unshifted = {"shifts": {}}, None
+def every_shift(study: Study):
+    """(shift, what it changes, the references filmed under it, the unshifted filmed references) for
+    the row `none`, each shift of SHIFTS, then all at once."""
+    unshifted = None
     for shift in (Shift("none"),) + SHIFTS + (ALL_AT_ONCE,):
         references = filmed_references(shift, study.references, study.joints_dir, study.backbone, study.scale.render,
                                        study.scale.video.feature_batch)
         unshifted = unshifted or references
-        changed = {k: v for k, v in asdict(shift).items() if k != "name" and v != getattr(Shift("none"), k)}
+        yield shift, {k: v for k, v in asdict(shift).items() if k != "name" and v != getattr(Shift("none"), k)}, references, unshifted
+
+
+def shift_study(study: Study, seeds: int, start: float) -> dict:
+    results = {"shifts": {}}
+    for shift, changed, references, unshifted in every_shift(study):
         results["shifts"][shift.name] = {"shift": changed, **study.scores(references, seeds),
                                          "token_cosine_distance_median": study.distance(references, unshifted)}
         print(f"{shift.name}: " + json.dumps(results["shifts"][shift.name]), flush=True)
+    return results
+
+
+PROBE_CLIPS, PROBE_SEED = 270, 11   # the probe's clips, and the seed of its draws (not the training filmings')
+
+
+def probe_study(study: Study, seeds: int, start: float) -> dict:
+    scale = study.scale
+    train = [m for m in read_meta(pipeline.world_dir(scale) / "style") if m["split"] == "train"]
+    records = [train[i] for i in np.random.default_rng(scale.seed).permutation(len(train))[:PROBE_CLIPS]]
+
+    def draw(index, ranges=None):
+        return random_shift(np.random.default_rng([PROBE_SEED, index]), *(ranges,) if ranges else ())
+    makers = {"clean": lambda index: Shift("none"),
+              **{family: (lambda index, family=family: family_shift(draw(index), family)) for family in FAMILIES},
+              "wild (all of them)": draw, "file-path": lambda index: draw(index, FILE_PATH)}
+    results = {"clips": len(records), "probe_top1": {}}
+    for name, shift_of in makers.items():
+        results["probe_top1"][name] = filmed_style_probe(study.backbone, records, study.joints_dir, scale.render, shift_of,
+                                                         scale.video.feature_batch)
+        print(f"{name}: style probe {results['probe_top1'][name]:.3f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    return results
+
+
+def stage1_study(study: Study, seeds: int, start: float) -> dict:
+    scale = study.scale
+    stage1 = pipeline.randomised_dualae_run(scale)[0].checkpoint
+    dualaes = {"default": pipeline.dualae(scale)[0], "randomised": load_dualae(stage1)}
+    results = {"stage1": {name: str(path) for name, path in (("default", pipeline.dualae_run_dir(scale) / "checkpoint.pt"),
+                                                              ("randomised", stage1))}, "shifts": {}}
+    for shift, changed, references, unshifted in every_shift(study):
+        results["shifts"][shift.name] = {"shift": changed, **{name: stage1_reading(dualae, references, unshifted, study.data.styles)
+                                                              for name, dualae in dualaes.items()}}
+        print(f"{shift.name}: " + json.dumps({k: v for k, v in results["shifts"][shift.name].items() if k != "shift"}), flush=True)
+    print(f"stage1 study in {time.perf_counter() - start:.0f} s", flush=True)
     return results
 
 
@@ -162,7 +208,8 @@ def blend_study(study: Study, seeds: int, start: float) -> dict:
     return results
 
 
-STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2), "blend": (blend_study, 2)}  # name: (function, default seeds)
+STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2), "blend": (blend_study, 2),
+           "stage1": (stage1_study, 0), "probe": (probe_study, 0)}  # name: (function, default seeds)
 
 
 def main() -> None:
@@ -171,18 +218,21 @@ def main() -> None:
     parser.add_argument("--scale", default="small")
     parser.add_argument("--seed", type=int, default=0, help="the world's seed")
     parser.add_argument("--run", type=Path, default=None, help="a Stage 2 run folder (default: the scale's trained run)")
+    parser.add_argument("--remedy", action="store_true",
+                        help="the domain-randomised runs instead (pipeline.randomised_runs; trained first where missing)")
     parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2, blend 2)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     function, default_seeds = STUDIES[args.study]
-    seeds = args.seeds or default_seeds
+    seeds = default_seeds if args.seeds is None else args.seeds
     scale = get_scale(args.scale, args.seed)
     start = time.perf_counter()
-    run = args.run or pipeline.vista_run_dir(scale)
-    print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds 0..{seeds - 1} "
+    run = pipeline.randomised_runs(scale, progress=True)[1].checkpoint.parent if args.remedy else args.run or pipeline.vista_run_dir(scale)
+    print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds {list(range(seeds))} "
           f"threads={torch.get_num_threads()}", flush=True)
-    data, settings = data_and_settings(scale, "VISTA", "cpu")
-    transfer = settings["transfer"]
+    # The run's own DualAE makes its tokens and the settings' references (the evaluators stay the default's).
+    data = prepared_data(scale, Path(load_checkpoint(run / "checkpoint.pt")["run_config"]["stage1_checkpoint"]), "cpu")
+    transfer = pipeline.settings(scale, data)["transfer"]
     study = Study(scale, load_vista(run / "checkpoint.pt").eval(), data, transfer, {r.clip_id: r for r in transfer.references},
                   process_evaluators(scale, "cpu"), process_text_encoder(scale), pipeline.evaluation_config(scale),
                   pipeline.backbone(scale)[0], pipeline.world_dir(scale) / "style" / "new_joints")

@@ -71,3 +71,15 @@ def test_all_at_once_carries_every_shift_but_the_closer_camera():
             if name != "name" and value != getattr(Shift("none"), name):
                 assert getattr(ALL_AT_ONCE, name) == value, (shift.name, name)
     assert combined("two", Shift("a", azimuth=10.0), Shift("b", light=0.5)) == Shift("two", azimuth=10.0, light=0.5)
+
+
+def test_the_file_paths_steps_alone_identity_is_the_render_and_a_shift_moves_it(clip, unshifted, tmp_path):
+    from minivista.domain_shift import file_path_steps
+    front = unshifted[0]
+    steps = file_path_steps(front, RenderConfig(), tmp_path, "clip")
+    assert all(frames.shape == front.shape and frames.dtype == np.uint8 for frames in steps.values())
+    assert np.array_equal(steps["front view twice"], front)
+    assert np.abs(steps["exact box (identity)"].astype(int) - front).max() <= 1
+    moved = steps["exact box, 1 px to the side"].astype(int)          # the box one pixel right: the figure one pixel left
+    assert np.abs(moved[..., :-1, :] - front[..., 1:, :]).mean() < 0.2 * np.abs(moved - front).mean()
+    assert (tmp_path / "clip.mp4").exists()                            # the H.264 round trip's file

@@ -180,6 +180,24 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
 
 
 @pytest.mark.slow
+def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(artifacts, tmp_path, capsys):
+    """`train-dualae --randomise`: the run records its randomisation, and its video branch standardises
+    by statistics that cover the randomised filmings (far wider than the clean renders')."""
+    from minivista import pipeline
+    from minivista.config import get_scale
+    from minivista.dualae_training import load_dualae
+    from minivista.training import load_checkpoint
+    main(["train-dualae", "--scale", "ci", "--randomise", "--out", str(tmp_path / "randomised")])
+    assert "DUALAE_SUMMARY" in capsys.readouterr().out
+    state = load_checkpoint(tmp_path / "randomised" / "checkpoint.pt")
+    assert (state["run_config"]["stage1"]["randomised_copies"], state["run_config"]["stage1"]["view_dropout"]) == (2, 0.25)
+    randomised, clean = load_dualae(tmp_path / "randomised" / "checkpoint.pt"), pipeline.dualae(get_scale("ci"))[0]
+    assert "randomised_copies" not in load_checkpoint(pipeline.dualae_run_dir(get_scale("ci")) / "checkpoint.pt")["run_config"]["stage1"]
+    ratio = (randomised.video_encoder.feature_std / clean.video_encoder.feature_std).median()
+    assert ratio > 3, ratio
+
+
+@pytest.mark.slow
 def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
     from dataclasses import replace
 
