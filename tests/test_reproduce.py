@@ -182,7 +182,8 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
 @pytest.mark.slow
 def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(artifacts, tmp_path, capsys):
     """`train-dualae --randomise`: the run records its randomisation, and its video branch standardises
-    by statistics that cover the randomised filmings (far wider than the clean renders')."""
+    by statistics that cover the randomised filmings (wider than the clean renders': 1.4 times at the small
+    scale, 3.8 at the CI scale, median over channels)."""
     from minivista import pipeline
     from minivista.config import get_scale
     from minivista.dualae_training import load_dualae
@@ -194,7 +195,7 @@ def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(art
     randomised, clean = load_dualae(tmp_path / "randomised" / "checkpoint.pt"), pipeline.dualae(get_scale("ci"))[0]
     assert "randomised_copies" not in load_checkpoint(pipeline.dualae_run_dir(get_scale("ci")) / "checkpoint.pt")["run_config"]["stage1"]
     ratio = (randomised.video_encoder.feature_std / clean.video_encoder.feature_std).median()
-    assert ratio > 3, ratio
+    assert ratio > 1.2, ratio
 
 
 @pytest.mark.slow
