@@ -141,6 +141,16 @@ def family_shift(draw: Shift, family: str) -> Shift:
     return replace(Shift(family), **{name: getattr(draw, name) for name in FAMILIES[family]})
 
 
+def probe_conditions(seed: int) -> dict:
+    """Name -> shift_of(k) for `filmed_style_probe`: the clean renders, the file-path draws, each family
+    of a wild draw alone, and the whole wild draw; clip k's draw comes from (seed, k) in every one."""
+    def draw(index, ranges=WILD):
+        return random_shift(np.random.default_rng([seed, index]), ranges)
+    return {"clean": lambda index: Shift("none"), "file-path": lambda index: draw(index, FILE_PATH),
+            **{f"wild, {family} only": (lambda index, family=family: family_shift(draw(index), family)) for family in FAMILIES},
+            "wild": draw}
+
+
 def filmed_style_probe(backbone, records: list[dict], joints_dir: Path, render: RenderConfig, shift_of, batch: int = 64,
                        train_share: float = 0.72) -> float:
     """Held-out top-1 of a linear probe of style on the frozen features (time-mean, both views) of

@@ -26,9 +26,9 @@ camera.
 renders through the same path.
 
 `probe` asks whether the frozen backbone can see the style through randomised filmings at all:
-a linear probe of style on its features of 270 training clips, each filmed once under one family
-of a wild draw (geometry, picture, appearance: minivista.domain_randomisation.FAMILIES), under the
-whole wild draw, under the file-path preset, and unfilmed (clean); 72% of the clips train it.
+a linear probe of style on its features of 270 training clips, each filmed once under each of
+minivista.domain_randomisation.probe_conditions (clean, the file-path draws, each family of a wild
+draw alone, the whole wild draw); 72% of the clips train it.
 
 `stage1` films the references under the same shifts and reads them with Stage 1 alone, the default
 DualAE beside the domain-randomised one (pipeline.randomised_runs): the share whose style the
@@ -62,7 +62,7 @@ from minivista.config import Scale, get_scale
 from minivista.domain_shift import (ALL_AT_ONCE, SHIFTS, Shift, file_path_steps, filmed_references, stage1_reading,
                                     token_distance, transfer_scores)
 from minivista.data import read_meta
-from minivista.domain_randomisation import FAMILIES, FILE_PATH, family_shift, filmed_style_probe, random_shift
+from minivista.domain_randomisation import filmed_style_probe, probe_conditions
 from minivista.dualae_training import load_dualae
 from minivista.guidance import Guidance
 from minivista.render import Renderer
@@ -152,14 +152,8 @@ def probe_study(study: Study, seeds: int, start: float) -> dict:
     scale = study.scale
     train = [m for m in read_meta(pipeline.world_dir(scale) / "style") if m["split"] == "train"]
     records = [train[i] for i in np.random.default_rng(scale.seed).permutation(len(train))[:PROBE_CLIPS]]
-
-    def draw(index, ranges=None):
-        return random_shift(np.random.default_rng([PROBE_SEED, index]), *(ranges,) if ranges else ())
-    makers = {"clean": lambda index: Shift("none"),
-              **{family: (lambda index, family=family: family_shift(draw(index), family)) for family in FAMILIES},
-              "wild (all of them)": draw, "file-path": lambda index: draw(index, FILE_PATH)}
     results = {"clips": len(records), "probe_top1": {}}
-    for name, shift_of in makers.items():
+    for name, shift_of in probe_conditions(PROBE_SEED).items():
         results["probe_top1"][name] = filmed_style_probe(study.backbone, records, study.joints_dir, scale.render, shift_of,
                                                          scale.video.feature_batch)
         print(f"{name}: style probe {results['probe_top1'][name]:.3f} ({time.perf_counter() - start:.0f} s)", flush=True)
@@ -231,9 +225,10 @@ def main() -> None:
     print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds {list(range(seeds))} "
           f"threads={torch.get_num_threads()}", flush=True)
     # The run's own DualAE makes its tokens and the settings' references (the evaluators stay the default's).
-    data = prepared_data(scale, Path(load_checkpoint(run / "checkpoint.pt")["run_config"]["stage1_checkpoint"]), "cpu")
+    state = load_checkpoint(run / "checkpoint.pt")
+    data = prepared_data(scale, Path(state["run_config"]["stage1_checkpoint"]), "cpu")
     transfer = pipeline.settings(scale, data)["transfer"]
-    study = Study(scale, load_vista(run / "checkpoint.pt").eval(), data, transfer, {r.clip_id: r for r in transfer.references},
+    study = Study(scale, load_vista(run / "checkpoint.pt", state=state).eval(), data, transfer, {r.clip_id: r for r in transfer.references},
                   process_evaluators(scale, "cpu"), process_text_encoder(scale), pipeline.evaluation_config(scale),
                   pipeline.backbone(scale)[0], pipeline.world_dir(scale) / "style" / "new_joints")
     results = {"study": args.study, "scale": scale.name, "seed": scale.seed, "run": str(run), "guidance": asdict(GUIDANCE),

@@ -151,3 +151,17 @@ def test_a_randomised_config_refuses_data_without_its_filmings(tmp_path):
     data = Stage1Data(None, ["a", "b", "c"], {"train": []}, {"train": [replace(c, randomised=None) for c in training_clips()]})
     with pytest.raises(ValueError, match="lacks them"):
         train_dualae(replace(small, randomised_copies=2), data, tmp_path, "key")
+
+
+def test_the_probes_conditions_keep_one_family_of_the_same_wild_draw_each():
+    from minivista.domain_randomisation import FAMILIES, family_shift, probe_conditions
+    conditions = probe_conditions(3)
+    assert list(conditions) == ["clean", "file-path"] + [f"wild, {f} only" for f in FAMILIES] + ["wild"]
+    assert conditions["clean"](0) == Shift("none")
+    wild = conditions["wild"](5)
+    assert wild == random_shift(np.random.default_rng([3, 5]))
+    for family, names in FAMILIES.items():
+        alone = conditions[f"wild, {family} only"](5)
+        assert alone == family_shift(wild, family)
+        assert all(getattr(alone, f.name) == getattr(wild if f.name in names else Shift("none"), f.name)
+                   for f in fields(Shift) if f.name != "name")
