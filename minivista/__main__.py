@@ -111,13 +111,13 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
     return summary
 
 
-def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None, randomise: bool = False) -> dict:
+def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None) -> dict:
     from . import pipeline
     from .dualae_training import evaluate, summary_line
 
     scale = get_scale(scale_name, seed)
-    trainer, data = (pipeline.randomised_dualae_run if randomise else pipeline.dualae_run)(scale, device=device, progress=True,
-                                                                                          out=out)
+    trainer, data = (pipeline.variant_dualae_run(scale, variant, device, progress=True, out=out) if variant else
+                     pipeline.dualae_run(scale, device=device, progress=True, out=out))
     metrics = evaluate(trainer.inference_model, data, "test", device)
     print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
                       "skipped_steps": trainer.skipped}, indent=2))
@@ -125,11 +125,11 @@ def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Pa
     return metrics
 
 
-def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, randomise: bool = False) -> dict:
+def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None) -> dict:
     from . import pipeline
 
     scale = get_scale(scale_name, seed)
-    stage1 = pipeline.randomised_dualae_run(scale, device, progress=True)[0].checkpoint if randomise else None
+    stage1 = pipeline.variant_dualae_run(scale, variant, device, progress=True)[0].checkpoint if variant else None
     trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=True, stage1_checkpoint=stage1)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
@@ -286,8 +286,23 @@ def style_scales(text: str) -> list[float]:
     return scales
 
 
-RANDOMISE_HELP = ("Stage 1 with domain randomisation (each training clip filmed twice more, as a video file's path shifts it) "
-                  "and view dropout, for references unlike the renders (docs/in_the_wild.md)")
+VARIANT_HELP = {
+    "randomise": ("Stage 1 with domain randomisation (each training clip filmed twice more, as a video file's path shifts it) "
+                  "and view dropout, for references unlike the renders (docs/in_the_wild.md)"),
+    "contrastive": "Stage 1 with the paper's proposed contrastive style objective in place of classification (docs/in_the_wild.md)",
+}
+VARIANT_OF_FLAG = {"randomise": "randomised", "contrastive": "contrastive"}   # flag -> pipeline.STAGE1_VARIANTS key
+
+
+def add_variant_flags(command, then: str = "") -> None:
+    """--randomise | --contrastive: a Stage 1 variant of pipeline.STAGE1_VARIANTS (`then`: what follows from it)."""
+    flags = command.add_mutually_exclusive_group()
+    for flag, text in VARIANT_HELP.items():
+        flags.add_argument(f"--{flag}", action="store_true", help=text + then)
+
+
+def chosen_variant(args) -> str | None:
+    return next((variant for flag, variant in VARIANT_OF_FLAG.items() if getattr(args, flag)), None)
 
 
 def main(argv=None) -> None:
@@ -307,13 +322,13 @@ def main(argv=None) -> None:
         command.add_argument("--seed", type=int, default=0)
         command.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         command.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
-    commands.choices["train-dualae"].add_argument("--randomise", action="store_true", help=RANDOMISE_HELP)
+    add_variant_flags(commands.choices["train-dualae"])
     train = commands.add_parser("train", help="train VISTA (Stage 2; Stage 1 first if missing)")
     train.add_argument("--scale", choices=sorted(SCALES), default=None)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     train.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
-    train.add_argument("--randomise", action="store_true", help=RANDOMISE_HELP + "; Stage 2 then trains on its tokens")
+    add_variant_flags(train, "; Stage 2 then trains on its tokens")
     sample = commands.add_parser("sample", help="generate a motion from a prompt and a style reference")
     sample.add_argument("--text", required=True)
     reference = sample.add_mutually_exclusive_group(required=True)
@@ -374,9 +389,9 @@ def main(argv=None) -> None:
     elif args.command == "features":
         features_command(args.scale, args.seed, args.device)
     elif args.command == "train-dualae":
-        train_dualae_command(args.scale, args.seed, args.device, args.out, args.randomise)
+        train_dualae_command(args.scale, args.seed, args.device, args.out, chosen_variant(args))
     elif args.command == "train":
-        train_command(args.scale, args.seed, args.device, args.out, args.randomise)
+        train_command(args.scale, args.seed, args.device, args.out, chosen_variant(args))
     elif args.command == "sample":
         sample_command(args)
     elif args.command == "evaluate":

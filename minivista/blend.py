@@ -14,6 +14,11 @@ style evaluator's probabilities p_A(w) and p_B(w) say where the motion is on the
 whole rise of p_B spread evenly over the K - 1 steps) and the sampling noise (`seed_gap`, how far the
 same path reads under another seed, on average). The path is called smooth where p_B rises with w
 (Spearman's rho with w at least 0.9) and no step exceeds the steady step by more than twice the noise.
+
+Before any sampling, Stage 1's token space says whether the generator *could* follow the path:
+Stage 2 only ever trains on tokens of training clips, so `path_gap` measures how far each point of
+the path lies from the nearest of them, in units of their own spacing. About 1 means the path runs
+through places Stage 2 has seen; far above 1, through a gap between the styles.
 """
 
 from __future__ import annotations
@@ -23,6 +28,11 @@ import torch
 
 from .evaluators import style_probabilities
 from .metrics import spearman
+
+
+# The pairs the studies walk (scripts/in_the_wild.py --study blend, scripts/contrastive.py): two of
+# arm styles, two of gaits and postures, and a style to the neutral walk.
+BLEND_PAIRS = (("Aeroplane", "Robot"), ("Chicken", "Superman"), ("Old", "Proud"), ("Drunk", "neutral"))
 
 
 def blend_tokens(token_a: torch.Tensor, token_b: torch.Tensor, weights: np.ndarray) -> torch.Tensor:
@@ -54,3 +64,12 @@ def path_smoothness(p_b: np.ndarray, weights: np.ndarray, p_b_other_seed: np.nda
     rho = spearman(weights, p_b)
     return {"spearman_with_weight": rho, "largest_step": float(steps.max()), "steady_step": steady, "seed_gap": noise,
             "smooth": bool(rho >= 0.9 and steps.max() <= steady + 2 * noise)}
+
+
+def path_gap(path: torch.Tensor, training_tokens: torch.Tensor) -> np.ndarray:
+    """(K,): each token of a `path` (K, D)'s Euclidean distance to the nearest of the (N, D)
+    `training_tokens` (the distance Stage 2's linear style maps feel), over the training tokens'
+    median distance to their own nearest neighbour."""
+    among = torch.cdist(training_tokens, training_tokens)                          # (N, N)
+    spacing = among.fill_diagonal_(float("inf")).min(dim=1).values.median()
+    return (torch.cdist(path, training_tokens).min(dim=1).values / spacing).numpy()

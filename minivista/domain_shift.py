@@ -205,6 +205,9 @@ def stage1_reading(dualae, references: dict[str, StyleReference], unshifted: dic
     """What Stage 1 alone makes of references (clip id -> reference), before any sampling: the share
     whose style the DualAE's own style head names, and the median cosine distance of its style token
     from the token of the same clip in `unshifted`."""
+    if dualae.config.style_objective != "classification":
+        raise ValueError("stage1_reading reads the DualAE's style head, which a contrastively trained DualAE does not have; "
+                         "compare such runs with dualae_training.token_probes")
     device = str(next(dualae.parameters()).device)
 
     def read(reference):

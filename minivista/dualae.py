@@ -18,7 +18,9 @@ Losses (docs/background.md §2), each of which can be switched off:
                      Kept apart from the pose term, as a path error of 25 cm would otherwise set
                      the sign of every joint's L1 gradient and drown the 3 cm of pose error
     alignment        MSE(z_v, stopgrad(z_m)): the video side moves to the motion side, never back
-    style            cross-entropy of a style head on mean_t z_v, and of one on the style token
+    style            cross-entropy of a style head on mean_t z_v, and of one on the style token;
+                     or, with style_objective="contrastive" (the paper's proposed next step), the
+                     supervised contrastive loss on the same two (`supervised_contrastive`)
     adversarial      least-squares GAN on decoded motion, from `adversarial_from` of training
     cycle            MSE(E_m(decode(z)), stopgrad(z)), from `cycle_from` of training
 """
@@ -35,6 +37,7 @@ from torch import nn
 from .motion import features_to_joints
 
 DOWNSAMPLE = 4  # motion frames per latent step
+STYLE_OBJECTIVES = ("classification", "contrastive")
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,10 @@ class DualAEConfig:
     root_weight: float = 10.0          # extra weight of the root dims 0:4 inside reconstruction
     align_weight: float = 1.0
     style_weight: float = 1.0
+    # "classification" (the paper's Stage 1) or "contrastive": the paper's closing proposal, for a
+    # continuous style space that allows blending; no style heads then, a supervised contrastive loss.
+    style_objective: str = "classification"
+    temperature: float = 0.1           # of the contrastive objective (Khosla et al. 2020 train at 0.1)
     adversarial_weight: float = 0.05
     cycle_weight: float = 0.1
     adversarial_from: float = 30 / 120  # fraction of training at which the adversarial loss starts
@@ -67,6 +74,10 @@ class DualAEConfig:
     def __post_init__(self):
         if self.pooling not in ("meanstd", "mean"):
             raise ValueError(f"pooling must be 'meanstd' or 'mean', got {self.pooling!r}")
+        if self.style_objective not in STYLE_OBJECTIVES:
+            raise ValueError(f"style_objective must be one of {STYLE_OBJECTIVES}, got {self.style_objective!r}")
+        if self.temperature <= 0:
+            raise ValueError(f"the contrastive temperature must be positive, got {self.temperature}")
 
 
 # The official code's sizes (docs/background.md §2): convolutions and latent 512 wide, on ViViT-B's 768-d features.
@@ -181,8 +192,9 @@ class DualAE(nn.Module):
         self.decoder = Decoder(c)
         pooled = 2 * c.latent_dim if c.pooling == "meanstd" else c.latent_dim
         self.style_mlp = nn.Sequential(nn.Linear(pooled, c.style_token_dim), nn.SiLU(), nn.Linear(c.style_token_dim, c.style_token_dim))
-        self.style_head = nn.Linear(c.latent_dim, c.num_styles)           # on mean_t z_v (docs/background.md §2)
-        self.token_head = nn.Linear(c.style_token_dim, c.num_styles)      # keeps the token about style
+        if c.style_objective == "classification":  # the contrastive objective compares clips with each other instead
+            self.style_head = nn.Linear(c.latent_dim, c.num_styles)       # on mean_t z_v (docs/background.md §2)
+            self.token_head = nn.Linear(c.style_token_dim, c.num_styles)  # keeps the token about style
 
     def encode_motion(self, motion):
         latent_length(motion.shape[1])
@@ -243,6 +255,30 @@ def joint_losses(decoded_joints, target_joints):
     return pose.abs().mean(), (decoded_joints[..., 0, :] - target_joints[..., 0, :]).abs().mean()
 
 
+def supervised_contrastive(embeddings, labels, temperature: float):
+    """Supervised contrastive loss (Khosla et al. 2020, their L_out^sup) of (B, D) embeddings with (B,) labels.
+
+    With z = embedding / |embedding|, A(i) every other clip of the batch and P(i) those of i's style,
+
+        L = mean_i  -1/|P(i)| sum_{p in P(i)} log( exp(z_i . z_p / t) / sum_{a in A(i)} exp(z_i . z_a / t) )
+
+    over the anchors i that have a positive. A class is pulled together and pushed from the others
+    by how similar the clips are, with no class direction fixed: what decides a clip's place is its
+    neighbours, the paper's hope for a space whose in-betweens mean something.
+    """
+    z = F.normalize(embeddings.float(), dim=-1)
+    similarity = z @ z.T / temperature                                              # (B, B)
+    itself = torch.eye(len(z), dtype=torch.bool, device=z.device)
+    log_probability = similarity.masked_fill(itself, float("-inf")).log_softmax(dim=-1)  # over A(i)
+    positive = (labels[:, None] == labels[None, :]) & ~itself                      # (B, B): P(i)
+    count = positive.sum(dim=-1)                                                    # |P(i)|
+    anchored = count > 0
+    if not anchored.any():
+        raise ValueError("no two clips of the batch share a style: the contrastive loss needs positives; raise the batch")
+    per_anchor = -log_probability.masked_fill(~positive, 0.0).sum(dim=-1)[anchored] / count[anchored]
+    return per_anchor.mean()
+
+
 def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_motion, video_features, style_labels,
                   progress: float, decode_video: bool) -> dict[str, torch.Tensor]:
     """All generator-side losses of one step; `total` is what the optimiser minimises.
@@ -265,8 +301,12 @@ def dualae_losses(model: DualAE, discriminator: Discriminator, motion, video_mot
     losses["pose"], losses["path"] = joint_losses(model.to_joints(decoded), model.to_joints(target))
     losses["alignment"] = F.mse_loss(latent_video, paired_motion_latent.detach())  # stop-gradient on the motion side
     token = model.style_token(latent_video)
-    losses["style"] = (F.cross_entropy(model.style_head(latent_video.mean(-1)), style_labels)
-                       + F.cross_entropy(model.token_head(token), style_labels))
+    if c.style_objective == "classification":
+        losses["style"] = (F.cross_entropy(model.style_head(latent_video.mean(-1)), style_labels)
+                           + F.cross_entropy(model.token_head(token), style_labels))
+    else:
+        losses["style"] = (supervised_contrastive(latent_video.mean(-1), style_labels, c.temperature)
+                           + supervised_contrastive(token, style_labels, c.temperature))
     losses["adversarial"] = (discriminator(decoded) - 1).pow(2).mean() if weights["adversarial"] else decoded.new_zeros(())
     if weights["cycle"]:
         source = latent_motion if not decode_video else latent_video

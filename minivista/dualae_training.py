@@ -134,10 +134,20 @@ def video_statistics(clips: list[TrainingClip], randomised: bool = False) -> tup
     return steps.mean(axis=1), steps.std(axis=1) + 1e-6
 
 
-def described(config: Stage1Config) -> dict:
-    """The config as a run records it (JSON types). The randomisation fields came after the first runs;
-    off (at their defaults) they are left out, so those runs keep their names and resume."""
+def described_dualae(config: DualAEConfig) -> dict:
+    """The DualAE's config as a run records it (JSON types); the style-objective fields came after the
+    first runs and are left out where the objective is the paper's classification."""
     description = json.loads(json.dumps(asdict(config)))
+    if config.style_objective == DualAEConfig.style_objective:
+        for name in ("style_objective", "temperature"):
+            del description[name]
+    return description
+
+
+def described(config: Stage1Config) -> dict:
+    """The config as a run records it (JSON types). The randomisation and style-objective fields came
+    after the first runs; off (at their defaults) they are left out, so those runs keep their names and resume."""
+    description = {**json.loads(json.dumps(asdict(config))), "dualae": described_dualae(config.dualae)}
     if not config.randomised_copies:
         del description["randomisation"]
     for name in ("randomised_copies", "view_dropout"):
@@ -171,7 +181,7 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
     d_optimizer = torch.optim.AdamW(discriminator.parameters(), lr=config.train.lr, betas=(0.5, 0.99))
     trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt",
                       run_config={"stage1": described(replace(config, train=None)),
-                                  "backbone_key": backbone_key, "dualae": json.loads(json.dumps(asdict(dualae_config)))},
+                                  "backbone_key": backbone_key, "dualae": described_dualae(dualae_config)},
                       extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
     rng = np.random.default_rng([seed, trainer.step])
     motion_only = data.content["train"] + data.style["train"]

@@ -73,14 +73,25 @@ def video_dir(scale: Scale, dataset: str = "style") -> Path:
     return artifact_dir(scale) / "videos" / dataset
 
 
-# Domain randomisation, the remedy of docs/in_the_wild.md §6 (off in the paper's recipe): randomised
-# filmings of each training clip beside its clean render, and the share of crops given one view.
-RANDOMISATION = {"randomised_copies": 2, "randomisation": "file-path", "view_dropout": 0.25}
+# Stage 1 past the paper's recipe (off by default), each a change of the scale's preset trained into
+# a run folder of its own, `dualae-<variant>`:
+STAGE1_VARIANTS = {
+    # domain randomisation, the remedy of docs/in_the_wild.md §6: randomised filmings of each training
+    # clip beside its clean render, and the share of crops given one view
+    "randomised": lambda preset: replace(preset, randomised_copies=2, randomisation="file-path", view_dropout=0.25),
+    # the paper's proposed contrastive objective in place of the style classification (docs/in_the_wild.md §7)
+    "contrastive": lambda preset: replace(preset, dualae=replace(preset.dualae, style_objective="contrastive")),
+}
 
 
-def stage1_config(scale: Scale, randomised: bool = False) -> Stage1Config:
-    """The scale's Stage 1 preset; `randomised`: with domain randomisation and view dropout."""
-    return replace(STAGE1_PRESETS[scale.name], **RANDOMISATION) if randomised else STAGE1_PRESETS[scale.name]
+def stage1_config(scale: Scale, variant: str | None = None) -> Stage1Config:
+    """The scale's Stage 1 preset, or a `variant` of it (a key of STAGE1_VARIANTS)."""
+    preset = STAGE1_PRESETS[scale.name]
+    if variant is None:
+        return preset
+    if variant not in STAGE1_VARIANTS:
+        raise ValueError(f"unknown Stage 1 variant {variant!r}; choose one of {sorted(STAGE1_VARIANTS)}")
+    return STAGE1_VARIANTS[variant](preset)
 
 
 def stage2_config(scale: Scale) -> Stage2Config:
@@ -220,10 +231,9 @@ def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "du
     return trainer, data
 
 
-def randomised_dualae_run(scale: Scale, device: str = "cpu", progress: bool = False, out: Path | None = None):
-    """Stage 1 with domain randomisation and view dropout (`stage1_config(scale, randomised=True)`),
-    as `dualae_run` trains the default one: (trainer, data)."""
-    return dualae_run(scale, stage1_config(scale, randomised=True), "dualae-randomised", device, progress, out=out)
+def variant_dualae_run(scale: Scale, variant: str, device: str = "cpu", progress: bool = False, out: Path | None = None):
+    """Stage 1 of a `variant` (`stage1_config(scale, variant)`), as `dualae_run` trains the default one: (trainer, data)."""
+    return dualae_run(scale, stage1_config(scale, variant), f"dualae-{variant}", device, progress, out=out)
 
 
 def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
@@ -271,11 +281,10 @@ def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | No
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
 
 
-def randomised_runs(scale: Scale, device: str = "cpu", progress: bool = False):
-    """The remedy's two stages, trained where missing (Stage 1 with domain randomisation and view
-    dropout, Stage 2 on its tokens, each with the scale's presets otherwise): (the Stage 1
-    checkpoint, Stage 2's trainer, its tokens)."""
-    stage1, _ = randomised_dualae_run(scale, device, progress)
+def variant_runs(scale: Scale, variant: str, device: str = "cpu", progress: bool = False):
+    """A Stage 1 variant's two stages, trained where missing (Stage 1 as `variant_dualae_run`, Stage 2
+    on its tokens with the scale's preset): (the Stage 1 checkpoint, Stage 2's trainer, its tokens)."""
+    stage1, _ = variant_dualae_run(scale, variant, device, progress)
     stage2, data, _ = vista(scale, device=device, progress=progress, stage1_checkpoint=stage1.checkpoint)
     return stage1.checkpoint, stage2, data
 

@@ -84,8 +84,8 @@ class VISTA(nn.Module):
                              f"({dualae.config.style_token_dim}) must match token_dim={c.token_dim}, style_dim={c.style_dim}")
         self.dualae = dualae
         # Stage 1's encoders stay frozen; its decoder is fine-tuned on generated tokens (docs/background.md §5).
-        for module in (dualae.motion_encoder, dualae.video_encoder, dualae.style_mlp, dualae.style_head, dualae.token_head):
-            module.requires_grad_(False)
+        dualae.requires_grad_(False)
+        dualae.decoder.requires_grad_(True)
         self.style_mlp = copy.deepcopy(dualae.style_mlp).requires_grad_(True)  # starts from Stage 1's
         self.mar = MARTransformer(c.mar_config())
         self.diffmlp = DiffMLP(c.diffmlp_config())

@@ -6,6 +6,7 @@
     python scripts/in_the_wild.py --study probe --scale small --out docs/domain_shift/probe-small.json
     python scripts/in_the_wild.py --study stage1 --scale small --out docs/domain_shift/stage1-small.json
     python scripts/in_the_wild.py --study shifts --remedy --scale small --out docs/domain_shift/randomised-small.json
+    python scripts/in_the_wild.py --study transfer --contrastive --scale small --out docs/contrastive/transfer-small.json
 
 Both read the transfer setting's test sources (their references are style test clips), the trained
 Stage 2 run and `reproduce`'s evaluators, at 2-way s = 4.5, and report transfer SRA, R-P3 (top 3),
@@ -31,11 +32,15 @@ minivista.domain_randomisation.probe_conditions (clean, the file-path draws, eac
 draw alone, the whole wild draw); 72% of the clips train it.
 
 `stage1` films the references under the same shifts and reads them with Stage 1 alone, the default
-DualAE beside the domain-randomised one (pipeline.randomised_runs): the share whose style the
+DualAE beside the domain-randomised one (pipeline.variant_runs): the share whose style the
 DualAE's own style head names, and how far its style token moves. No sampling.
 
+`transfer` (3 seeds by default) samples the unshifted references alone, and probes the run's style
+token and pooled video latent for the clip's style and its action (content_style.token_probes).
+
 `--remedy` runs a study on the domain-randomised runs instead of the default ones (trained first
-where missing: about 10 min of renders and features, then both stages).
+where missing: about 10 min of renders and features, then both stages); `--contrastive` on the runs
+whose Stage 1 learns style with the contrastive objective (both stages trained first where missing).
 
 `blend` walks the straight line between two references' style tokens (minivista/blend.py) for four
 pairs (Aeroplane to Robot, Chicken to Superman, Old to Proud, Drunk to neutral), at nine weights,
@@ -57,7 +62,8 @@ import torch
 
 from minivista import pipeline
 from minivista.atomic_io import atomic_write_json
-from minivista.blend import blend_tokens, path_probabilities, path_smoothness
+from minivista.blend import BLEND_PAIRS, blend_tokens, path_probabilities, path_smoothness
+from minivista.content_style import token_probes
 from minivista.config import Scale, get_scale
 from minivista.domain_shift import (ALL_AT_ONCE, SHIFTS, Shift, file_path_steps, filmed_references, stage1_reading,
                                     token_distance, transfer_scores)
@@ -162,7 +168,7 @@ def probe_study(study: Study, seeds: int, start: float) -> dict:
 
 def stage1_study(study: Study, seeds: int, start: float) -> dict:
     scale = study.scale
-    stage1 = pipeline.randomised_dualae_run(scale)[0].checkpoint
+    stage1 = pipeline.variant_dualae_run(scale, "randomised")[0].checkpoint
     dualaes = {"default": pipeline.dualae(scale)[0], "randomised": load_dualae(stage1)}
     results = {"stage1": {name: str(path) for name, path in (("default", pipeline.dualae_run_dir(scale) / "checkpoint.pt"),
                                                               ("randomised", stage1))}, "shifts": {}}
@@ -174,7 +180,6 @@ def stage1_study(study: Study, seeds: int, start: float) -> dict:
     return results
 
 
-BLEND_PAIRS = (("Aeroplane", "Robot"), ("Chicken", "Superman"), ("Old", "Proud"), ("Drunk", "neutral"))
 BLEND_STEPS, BLEND_PROMPTS = 9, 12
 
 
@@ -202,8 +207,14 @@ def blend_study(study: Study, seeds: int, start: float) -> dict:
     return results
 
 
+def transfer_study(study: Study, seeds: int, start: float) -> dict:
+    results = {"transfer": study.scores(study.references, seeds), "token_probes": token_probes(study.model, study.data)}
+    print(json.dumps(results), flush=True)
+    return results
+
+
 STUDIES = {"video-file": (video_file_study, 3), "shifts": (shift_study, 2), "blend": (blend_study, 2),
-           "stage1": (stage1_study, 0), "probe": (probe_study, 0)}  # name: (function, default seeds)
+           "stage1": (stage1_study, 0), "probe": (probe_study, 0), "transfer": (transfer_study, 3)}  # name: (function, default seeds)
 
 
 def main() -> None:
@@ -212,16 +223,20 @@ def main() -> None:
     parser.add_argument("--scale", default="small")
     parser.add_argument("--seed", type=int, default=0, help="the world's seed")
     parser.add_argument("--run", type=Path, default=None, help="a Stage 2 run folder (default: the scale's trained run)")
-    parser.add_argument("--remedy", action="store_true",
-                        help="the domain-randomised runs instead (pipeline.randomised_runs; trained first where missing)")
-    parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2, blend 2)")
+    variants = parser.add_mutually_exclusive_group()
+    variants.add_argument("--remedy", action="store_true",
+                          help="the domain-randomised runs instead (pipeline.variant_runs; trained first where missing)")
+    variants.add_argument("--contrastive", action="store_true",
+                          help="the runs of the contrastive Stage 1 instead (pipeline.variant_runs; trained first where missing)")
+    parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2, blend 2, transfer 3)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     function, default_seeds = STUDIES[args.study]
     seeds = default_seeds if args.seeds is None else args.seeds
     scale = get_scale(args.scale, args.seed)
     start = time.perf_counter()
-    run = pipeline.randomised_runs(scale, progress=True)[1].checkpoint.parent if args.remedy else args.run or pipeline.vista_run_dir(scale)
+    variant = "randomised" if args.remedy else "contrastive" if args.contrastive else None
+    run = pipeline.variant_runs(scale, variant, progress=True)[1].checkpoint.parent if variant else args.run or pipeline.vista_run_dir(scale)
     print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds {list(range(seeds))} "
           f"threads={torch.get_num_threads()}", flush=True)
     # The run's own DualAE makes its tokens and the settings' references (the evaluators stay the default's).

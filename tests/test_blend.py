@@ -4,7 +4,7 @@ import numpy as np
 import torch
 from helpers import trained_like
 
-from minivista.blend import blend_tokens, path_probabilities, path_smoothness
+from minivista.blend import blend_tokens, path_gap, path_probabilities, path_smoothness
 from minivista.evaluators import EvaluatorConfig, StyleEvaluator
 from minivista.guidance import Guidance
 from minivista.sampling import StyleReference, reference_token
@@ -41,3 +41,16 @@ def test_a_steady_rise_is_smooth_and_a_jump_or_a_fall_is_not():
     assert not jump["smooth"] and jump["largest_step"] == 0.8
     fall = path_smoothness(0.8 - weights * 0.8, weights, 0.8 - weights * 0.8)
     assert not fall["smooth"] and fall["spearman_with_weight"] < 0
+
+
+def test_the_gap_is_small_through_populated_space_and_large_between_clusters():
+    line = torch.linspace(-5, 5, 101)[:, None] * torch.tensor([[1.0, 0.0, 0.0]])          # spacing 0.1 along x
+    clusters = torch.cat([line[:5], line[-5:]])                                          # only the two ends of it
+    a, b = line[2], line[-3]
+    weights = np.linspace(0, 1, 9)
+    through_the_line = path_gap(blend_tokens(a, b, weights), line)
+    assert through_the_line.max() <= 1.0 + 1e-5                                           # never farther than one spacing
+    between = path_gap(blend_tokens(a, b, weights), clusters)
+    assert between[0] < 1e-5 and between[-1] < 1e-5 and between[4] > 40                # the midpoint: 4.8 away, in 0.1s
+    scaled = path_gap(blend_tokens(3 * a, 3 * b, weights), 3 * clusters)
+    assert np.allclose(scaled, between, atol=1e-4)                                       # in units of the spacing

@@ -199,6 +199,20 @@ def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(art
 
 
 @pytest.mark.slow
+def test_train_dualae_contrastive_learns_the_style_without_heads(artifacts, tmp_path, capsys):
+    """`train-dualae --contrastive`: the run records its objective, its DualAE has no style heads, and
+    its style token still tells the styles apart on held-out clips (well above chance)."""
+    from minivista.dualae_training import load_dualae
+    from minivista.training import load_checkpoint
+    main(["train-dualae", "--scale", "ci", "--contrastive", "--out", str(tmp_path / "contrastive")])
+    summary = dict(item.split("=") for item in capsys.readouterr().out.split("DUALAE_SUMMARY ")[1].split())
+    state = load_checkpoint(tmp_path / "contrastive" / "checkpoint.pt")
+    assert state["run_config"]["dualae"]["style_objective"] == "contrastive"
+    assert not hasattr(load_dualae(tmp_path / "contrastive" / "checkpoint.pt"), "style_head")
+    assert float(summary["style_probe_top1"]) > 0.5, summary
+
+
+@pytest.mark.slow
 def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
     from dataclasses import replace
 
