@@ -201,7 +201,7 @@ def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(art
 @pytest.mark.slow
 def test_train_dualae_contrastive_learns_the_style_without_heads(artifacts, tmp_path, capsys):
     """`train-dualae --contrastive`: the run records its objective, its DualAE has no style heads, and
-    its style token still tells the styles apart on held-out clips (well above chance)."""
+    its style token still tells the styles apart on held-out clips (at twice chance or better, notebook 04's check of the default)."""
     from minivista.dualae_training import load_dualae
     from minivista.training import load_checkpoint
     main(["train-dualae", "--scale", "ci", "--contrastive", "--out", str(tmp_path / "contrastive")])
@@ -209,7 +209,8 @@ def test_train_dualae_contrastive_learns_the_style_without_heads(artifacts, tmp_
     state = load_checkpoint(tmp_path / "contrastive" / "checkpoint.pt")
     assert state["run_config"]["dualae"]["style_objective"] == "contrastive"
     assert not hasattr(load_dualae(tmp_path / "contrastive" / "checkpoint.pt"), "style_head")
-    assert float(summary["style_probe_top1"]) > 0.5, summary
+    styles = state["run_config"]["dualae"]["num_styles"]
+    assert float(summary["style_probe_top1"]) > 2 / styles, summary
 
 
 @pytest.mark.slow
