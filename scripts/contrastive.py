@@ -43,16 +43,17 @@ def style_tokens(dualae, clips) -> torch.Tensor:
 
 
 @torch.no_grad()
-def read_objective(scale, dualae, data, content_code: dict) -> dict:
+def read_objective(dualae, data, content_code: dict, ends: dict) -> dict:
+    """`ends`: style name -> its first held-out reference (the blend study's path ends)."""
     train, test = data.style["train"], data.style["test"]
     train_tokens, test_tokens = style_tokens(dualae, train), style_tokens(dualae, test)
     action = linear_probe(train_tokens.numpy(), [content_code[c.id] for c in train],
                           test_tokens.numpy(), [content_code[c.id] for c in test])["top1"]
     paths = {}
     for style_a, style_b in BLEND_PAIRS:
-        ends = [dualae.style_token(dualae.encode_video(torch.from_numpy(pipeline.style_reference(name, scale).video_features)[None]))[0]
-                for name in (style_a, style_b)]
-        gap = path_gap(blend_tokens(*ends, WEIGHTS), train_tokens)
+        tokens = [dualae.style_token(dualae.encode_video(torch.from_numpy(ends[name].video_features)[None]))[0]
+                  for name in (style_a, style_b)]
+        gap = path_gap(blend_tokens(*tokens, WEIGHTS), train_tokens)
         paths[f"{style_a} -> {style_b}"] = {"gap": np.round(gap, 3).tolist(), "largest_gap": float(gap.max()),
                                             "ends_gap": [float(gap[0]), float(gap[-1])]}
     return {**evaluate(dualae, data, "test"), "action_probe_top1": action, "paths": paths}
@@ -78,9 +79,10 @@ def main() -> None:
     results = {"scale": scale.name, "seed": scale.seed, "weights": WEIGHTS.tolist(), "test_clips": len(test),
                "chance": {"action": most_common_share([content_code[c.id] for c in test]),
                           "style": most_common_share([c.style for c in test])}, "objectives": {}}
+    ends = {name: pipeline.style_reference(name, scale) for name in {name for pair in BLEND_PAIRS for name in pair}}
     for objective, (trainer, data) in trainers.items():
         results["objectives"][objective] = {"checkpoint": str(trainer.checkpoint), "train_seconds": round(trainer.seconds, 1),
-                                            **read_objective(scale, trainer.inference_model.eval(), data, content_code)}
+                                            **read_objective(trainer.inference_model.eval(), data, content_code, ends)}
         print(f"{objective}: " + json.dumps(results["objectives"][objective]), flush=True)
     results["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_json(args.out, results)
