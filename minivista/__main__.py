@@ -111,30 +111,46 @@ def features_command(scale_name: str | None, seed: int, device: str) -> dict:
     return summary
 
 
-def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None) -> dict:
+def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None,
+                         micro_batches: int = 1) -> dict:
     from . import pipeline
+    from .data_parallel import finish, from_environment
     from .dualae_training import evaluate, summary_line
 
     scale = get_scale(scale_name, seed)
-    trainer, data = (pipeline.variant_dualae_run(scale, variant, device, progress=True, out=out) if variant else
-                     pipeline.dualae_run(scale, device=device, progress=True, out=out))
-    metrics = evaluate(trainer.inference_model, data, "test", device)
-    print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
-                      "skipped_steps": trainer.skipped}, indent=2))
-    print(summary_line(metrics))
+    processes, device = from_environment(device, micro_batches)   # torchrun's processes, or this one alone
+    run = pipeline.variant_dualae_run if variant else pipeline.dualae_run
+    trainer, data = run(scale, *([variant] if variant else []), device=device, progress=processes.is_main, out=out,
+                        processes=processes)
+    metrics = {}
+    if processes.is_main:  # the held-out evaluation is single-process: rank 0 alone
+        metrics = evaluate(trainer.inference_model, data, "test", device)
+        print(json.dumps({**metrics, "train_seconds": round(trainer.seconds, 1), "steps": trainer.step,
+                          "skipped_steps": trainer.skipped, "processes": processes.world_size}, indent=2))
+        print(summary_line(metrics))
+    finish(processes)
     return metrics
 
 
-def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None) -> dict:
+def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None,
+                  micro_batches: int = 1) -> dict:
     from . import pipeline
+    from .data_parallel import finish, from_environment
 
     scale = get_scale(scale_name, seed)
-    stage1 = pipeline.variant_dualae_run(scale, variant, device, progress=True)[0].checkpoint if variant else None
-    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=True, stage1_checkpoint=stage1)
+    processes, device = from_environment(device, micro_batches)   # torchrun's processes, or this one alone
+    progress = processes.is_main
+    stage1 = None
+    if variant:
+        stage1 = pipeline.variant_dualae_run(scale, variant, device, progress, processes=processes)[0].checkpoint
+    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=progress, stage1_checkpoint=stage1,
+                                           processes=processes)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
-              "skipped_steps": trainer.skipped, **report, "last_losses": last}
-    print(json.dumps(result, indent=2))
+              "skipped_steps": trainer.skipped, "processes": processes.world_size, **report, "last_losses": last}
+    if processes.is_main:
+        print(json.dumps(result, indent=2))
+    finish(processes)
     return result
 
 
@@ -329,6 +345,10 @@ def main(argv=None) -> None:
     train.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     train.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
     add_variant_flags(train, "; Stage 2 then trains on its tokens")
+    for command in (commands.choices["train-dualae"], train):
+        command.add_argument("--micro-batches", type=positive_int, default=1,
+                             help="parts each process computes in turn before an update (gradient accumulation: the "
+                                  "same global batch in less memory); under torchrun the processes split the batch too")
     sample = commands.add_parser("sample", help="generate a motion from a prompt and a style reference")
     sample.add_argument("--text", required=True)
     reference = sample.add_mutually_exclusive_group(required=True)
@@ -389,9 +409,9 @@ def main(argv=None) -> None:
     elif args.command == "features":
         features_command(args.scale, args.seed, args.device)
     elif args.command == "train-dualae":
-        train_dualae_command(args.scale, args.seed, args.device, args.out, chosen_variant(args))
+        train_dualae_command(args.scale, args.seed, args.device, args.out, chosen_variant(args), args.micro_batches)
     elif args.command == "train":
-        train_command(args.scale, args.seed, args.device, args.out, chosen_variant(args))
+        train_command(args.scale, args.seed, args.device, args.out, chosen_variant(args), args.micro_batches)
     elif args.command == "sample":
         sample_command(args)
     elif args.command == "evaluate":

@@ -17,6 +17,7 @@ import torch
 
 from .atomic_io import cache_key
 from .data import MotionDataset
+from .data_parallel import SINGLE, Processes
 from .dualae import DOWNSAMPLE, PAPER_DUALAE, Discriminator, DualAE, DualAEConfig, discriminator_loss, dualae_losses
 from .metrics import mpjpe
 from .motion import Normalizer, features_to_joints
@@ -163,10 +164,11 @@ def run_name(config: Stage1Config, name: str = "dualae") -> str:
 
 
 def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbone_key: str, seed: int = 0,
-                 device: str = "cpu", progress: bool = False) -> Trainer:
+                 device: str = "cpu", progress: bool = False, processes: Processes = SINGLE) -> Trainer:
     """Train (or resume, or load a finished) DualAE on `data` into the folder `out`; returns the trainer.
 
-    `backbone_key` names the frozen features the data holds (recorded in the checkpoint)."""
+    `backbone_key` names the frozen features the data holds (recorded in the checkpoint). Under
+    torchrun, `processes` (data_parallel.from_environment) splits each step's batches between them."""
     config = replace(config, train=replace(config.train, device=device, seed=seed))
     video_dim = data.style["train"][0].video.shape[-1]
     if config.randomised_copies and any(c.randomised is None or len(c.randomised) != config.randomised_copies
@@ -182,8 +184,9 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
     trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt",
                       run_config={"stage1": described(replace(config, train=None)),
                                   "backbone_key": backbone_key, "dualae": described_dualae(dualae_config)},
-                      extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer})
-    rng = np.random.default_rng([seed, trainer.step])
+                      extra_modules={"discriminator": discriminator}, extra_optimizers={"discriminator": d_optimizer},
+                      processes=processes)
+    rng = np.random.default_rng([seed, trainer.step])  # one shard draws the whole batch from one stream, as before DDP
     motion_only = data.content["train"] + data.style["train"]
 
     def long_enough(clips, frames):
@@ -193,19 +196,25 @@ def train_dualae(config: Stage1Config, data: Stage1Data, out: str | Path, backbo
              for frames in config.crop_frames}
     device_ = trainer.device
 
-    def step(index: int, progress_fraction: float) -> dict:
+    def step(index: int, progress_fraction: float, shard) -> dict:
         frames = config.crop_frames[index % len(config.crop_frames)]
         motion_pool, video_pool = pools[frames]
-        motion = crop_batch(motion_pool, config.motion_batch, frames, rng, False).to(device_)
-        video_motion, video, styles = (t.to(device_) for t in crop_batch(video_pool, config.video_batch, frames, rng, True,
-                                                                        config.randomised_copies > 0, config.view_dropout))
+        draw = rng if shard.count == 1 else shard.numpy_rng(seed, index)   # each shard its own clips and crops
+        motion = crop_batch(motion_pool, shard.size(config.motion_batch, "motion_batch"), frames, draw, False).to(device_)
+        video_motion, video, styles = (t.to(device_) for t in crop_batch(
+            video_pool, shard.size(config.video_batch, "video_batch"), frames, draw, True, config.randomised_copies > 0,
+            config.view_dropout))
+        # Whether the video latent is decoded too is the step's choice, the same in every shard.
+        whole_step = rng if shard.count == 1 else np.random.default_rng([seed, index])
         return dualae_losses(model, discriminator, motion, video_motion, video, styles, progress_fraction,
-                             decode_video=bool(rng.integers(2)))
+                             decode_video=bool(whole_step.integers(2)))
 
-    def train_critic(losses: dict) -> None:
-        if losses["adversarial"].requires_grad:  # the critic trains only once its phase has begun
+    def train_critic(shard_losses: list[dict]) -> None:
+        if shard_losses[0]["adversarial"].requires_grad:  # the critic trains only once its phase has begun
             d_optimizer.zero_grad(set_to_none=True)
-            discriminator_loss(discriminator, losses["target"], losses["decoded"]).backward()
+            critic_loss = sum(discriminator_loss(discriminator, losses["target"], losses["decoded"]) for losses in shard_losses)
+            (critic_loss / len(shard_losses)).backward()
+            processes.average_gradients(discriminator.parameters())   # outside DDP: averaged by hand
             d_optimizer.step()
 
     trainer.fit(step, progress=progress, description="DualAE", after_step=train_critic)

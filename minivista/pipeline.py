@@ -32,6 +32,7 @@ from .baselines.lora_mdm import LORA_MDM_PRESETS, load_lora_mdm, train_lora_mdm
 from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, train_smoodi
 from .config import Scale
 from .data import read_meta
+from .data_parallel import SINGLE, Processes
 from .domain_randomisation import RANGES, randomised_features as film_at_random, randomised_key
 from .guidance import Guidance
 from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
@@ -221,22 +222,28 @@ def dualae_data(scale: Scale, device: str = "cpu", progress: bool = False, confi
 
 
 def dualae_run(scale: Scale, config: Stage1Config | None = None, name: str = "dualae", device: str = "cpu",
-               progress: bool = False, data: Stage1Data | None = None, out: Path | None = None):
+               progress: bool = False, data: Stage1Data | None = None, out: Path | None = None,
+               processes: Processes = SINGLE):
     """Stage 1 trained (or resumed, or loaded when finished) into its run folder (or `out`): (trainer, data).
-    `data` (from an earlier call) saves reloading the sets when several variants are trained."""
+    `data` (from an earlier call) saves reloading the sets when several variants are trained. Under
+    torchrun (`processes`), rank 0 builds the features first and the others then load them."""
     config = config or stage1_config(scale)
-    key, _ = _loaded_features(scale, artifact_dir(scale), device, progress)
-    data = data or dualae_data(scale, device, progress, config)
-    trainer = train_dualae(config, data, out or dualae_run_dir(scale, name, config), key, scale.seed, device, progress)
+    with processes.main_first():
+        key, _ = _loaded_features(scale, artifact_dir(scale), device, progress)
+        data = data or dualae_data(scale, device, progress, config)
+    trainer = train_dualae(config, data, out or dualae_run_dir(scale, name, config), key, scale.seed, device, progress,
+                           processes)
     return trainer, data
 
 
-def variant_dualae_run(scale: Scale, variant: str, device: str = "cpu", progress: bool = False, out: Path | None = None):
+def variant_dualae_run(scale: Scale, variant: str, device: str = "cpu", progress: bool = False, out: Path | None = None,
+                       processes: Processes = SINGLE):
     """Stage 1 of a `variant` (`stage1_config(scale, variant)`), as `dualae_run` trains the default one: (trainer, data)."""
-    return dualae_run(scale, stage1_config(scale, variant), f"dualae-{variant}", device, progress, out=out)
+    return dualae_run(scale, stage1_config(scale, variant), f"dualae-{variant}", device, progress, out=out, processes=processes)
 
 
-def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None):
+def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None,
+           processes: Processes = SINGLE):
     """(the trained DualAE, the style set's features it reads); the scale's default run is trained if missing."""
     default = dualae_run_dir(scale) / "checkpoint.pt"
     checkpoint = Path(checkpoint or default)
@@ -245,7 +252,7 @@ def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint
         if checkpoint != default:
             raise FileNotFoundError(f"Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
                                     "(pipeline.dualae_run with its config and name)")
-        dualae_run(scale, device=device, progress=progress)
+        dualae_run(scale, device=device, progress=progress, processes=processes)
         state = None  # trained just now: read the finished checkpoint
     return load_dualae(checkpoint, state), style_set_features(scale, device, progress)
 
@@ -267,17 +274,19 @@ def training_classifier(scale: Scale, data: TokenData, config: Stage2Config | No
 
 def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
           progress: bool = False, stage1_checkpoint: Path | None = None, data: TokenData | None = None,
-          snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None):
+          snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None, processes: Processes = SINGLE):
     """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report). The folder is
-    the config's run folder unless `out` is given; the other arguments are vista_training.train_vista's."""
+    the config's run folder unless `out` is given; the other arguments are vista_training.train_vista's.
+    Under torchrun (`processes`), rank 0 builds the tokens and the training classifier first."""
     config = config or stage2_config(scale)
     stage1_checkpoint = Path(stage1_checkpoint or dualae_run_dir(scale) / "checkpoint.pt")
-    dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint)
-    data = data or tokens(scale, dualae_model, clip_features, text_encoder(scale, config))
-    classifier, classifier_accuracy = training_classifier(scale, data, config, device)
+    dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint, processes)
+    with processes.main_first():
+        data = data or tokens(scale, dualae_model, clip_features, text_encoder(scale, config))
+        classifier, classifier_accuracy = training_classifier(scale, data, config, device)
     out = Path(out) if out else vista_run_dir(scale, config=config, stage1=stage1_checkpoint)
     trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint, scale.seed, device, progress,
-                                  snapshot_every, until, trunk)
+                                  snapshot_every, until, trunk, processes)
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
 
 

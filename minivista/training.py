@@ -9,10 +9,14 @@ loss history that notebooks plot, seeds, device placement, and atomic checkpoint
 file, then rename) holding the run's config, from which `fit` resumes. Extra modules and
 optimisers (a GAN's discriminator) are checkpointed alongside.
 Non-finite losses skip the step and are counted, never silently trained on.
+
+Given `processes` (data_parallel.py, from torchrun), a step's global batch is cut into shards that
+the processes compute in turn (gradient accumulation) and DDP averages; rank 0 alone writes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import pickle
 import math
@@ -25,6 +29,7 @@ import torch
 from torch import nn
 
 from .atomic_io import atomic_torch_save
+from .data_parallel import WHOLE, Processes, wrap
 
 
 @dataclass(frozen=True)
@@ -89,8 +94,9 @@ class EMA:
 class Trainer:
     def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
                  run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
-                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = ()):
+                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes | None = None):
         self.config = config
+        self.processes = processes     # None: step_fn(step, fraction) on the whole batch; else step_fn(step, fraction, shard)
         self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
         self.keep_states_at = tuple(keep_states_at)  # steps whose whole state is kept (`kept_state_path`): runs start from it
         self.device = resolve_device(config.device)
@@ -130,8 +136,13 @@ class Trainer:
         return {"run_config": self.run_config, "step": self.step, "model": None if self.ema else self.model.state_dict(),
                 "ema": self.ema.model.state_dict() if self.ema else None}
 
+    @property
+    def writes(self) -> bool:
+        """Whether this process writes checkpoints (rank 0 of a data-parallel run, or a lone process)."""
+        return self.processes is None or self.processes.is_main
+
     def save(self) -> None:
-        if self.checkpoint:
+        if self.checkpoint and self.writes:
             atomic_torch_save(self.checkpoint, self.state())
 
     def _resume(self) -> None:
@@ -170,56 +181,88 @@ class Trainer:
 
     # -----------------------------------------------------------------------------------------
 
-    def fit(self, step_fn: Callable[[int, float], dict], progress: bool = False, description: str = "training",
-            after_step: Callable[[dict], None] | None = None, until: int | None = None) -> list[dict]:
+    def fit(self, step_fn: Callable, progress: bool = False, description: str = "training",
+            after_step: Callable[[list[dict]], None] | None = None, until: int | None = None) -> list[dict]:
         """Run until config.steps (or stop at step `until`, checkpointed, to resume later); step_fn(step,
-        fraction_done) returns a dict of losses with "total".
+        fraction_done) returns a dict of losses with "total" (with `processes`: step_fn(step,
+        fraction_done, shard), the losses of that shard of the step's global batch).
 
-        after_step(losses), when given, runs after the optimiser step: the place to update a second
-        network (a GAN's critic) whose weights the generator's graph still needed.
+        after_step(losses of each shard), when given, runs after the optimiser step: the place to update
+        a second network (a GAN's critic) whose weights the generator's graph still needed.
         """
         last = self.config.steps if until is None else min(until, self.config.steps)
         iterator = range(self.step, last)
-        if progress:
+        if progress and self.writes:
             from tqdm.auto import tqdm
             iterator = tqdm(iterator, desc=description, initial=self.step, total=last)
+        processes = self.processes
+        shards = processes.shards() if processes else [WHOLE]
+        forward = self._distributed_forward(step_fn) if processes else (lambda step, fraction, shard: step_fn(step, fraction))
         start = time.perf_counter()
         self.model.train()
         autocast = torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
         for step in iterator:
-            with autocast:
-                losses = step_fn(step, step / max(self.config.steps, 1))
-            total = losses["total"]
-            if not torch.isfinite(total):
+            self.optimizer.zero_grad(set_to_none=True)
+            shard_losses, finite = [], True
+            for k, shard in enumerate(shards):
+                last_shard = k == len(shards) - 1  # DDP averages the accumulated gradients in the last backward pass
+                accumulating = processes and processes.distributed and not last_shard
+                with self._ddp.no_sync() if accumulating else contextlib.nullcontext():
+                    with autocast:
+                        losses = forward(step, step / max(self.config.steps, 1), shard)
+                    shard_losses.append(losses)
+                    # Every process must agree to skip, or DDP's averaging would wait for one that skipped.
+                    finite = processes.all_finite(losses["total"]) if processes else bool(torch.isfinite(losses["total"]))
+                    if not finite:
+                        break
+                    (losses["total"] / len(shards)).backward()   # g = (1/M) sum_m grad L_m, averaged over processes by DDP
+            if not finite:
                 self.skipped += 1
-            else:
                 self.optimizer.zero_grad(set_to_none=True)
-                total.backward()
+            else:
                 torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], self.config.grad_clip)
                 self.optimizer.step()
                 if self.ema:
                     self.ema.update(self.model)
                 if after_step:
                     with autocast:
-                        after_step(losses)
+                        after_step(shard_losses)
                 self.schedule.step()
             self.step = step + 1
-            self.history.append({name: float(value.detach()) for name, value in losses.items()
-                                 if torch.is_tensor(value) and value.dim() == 0})
-            if progress and self.step % 10 == 0:
+            self.history.append(self._logged(shard_losses))
+            if progress and self.writes and self.step % 10 == 0:
                 iterator.set_postfix(loss=f"{self.history[-1]['total']:.4f}")
-            if self.checkpoint and self.snapshot_every and self.step % self.snapshot_every == 0:
+            if self.checkpoint and self.writes and self.snapshot_every and self.step % self.snapshot_every == 0:
                 atomic_torch_save(snapshot_path(self.checkpoint, self.step), self.weights_state())
             kept = self.step in self.keep_states_at
             if self.checkpoint and (self.step % self.config.checkpoint_every == 0 or self.step in (self.config.steps, last) or kept):
                 self.seconds += time.perf_counter() - start
                 start = time.perf_counter()
                 self.save()
-                if kept:
+                if kept and self.writes:
                     atomic_torch_save(kept_state_path(self.checkpoint, self.step), self.state())
         self.seconds += time.perf_counter() - start
         self.model.eval()
+        if processes:
+            processes.barrier()  # no process reads the checkpoint before rank 0 has written it
         return self.history
+
+    def _distributed_forward(self, step_fn: Callable) -> Callable:
+        """step_fn run inside DDP's forward (data_parallel.wrap), so that its backward pass averages the
+        gradients over the processes; a lone process calls it as it is."""
+        if not self.processes.distributed:
+            return step_fn
+        if not hasattr(self, "_ddp"):
+            self._ddp = wrap(self.model, self.processes, self.device)
+        return lambda step, fraction, shard: self._ddp(step_fn, step, fraction, shard)
+
+    def _logged(self, shard_losses: list[dict]) -> dict:
+        """A step's scalar losses for the history: the mean over its shards, on every process alike."""
+        names = sorted(name for name, value in shard_losses[0].items() if torch.is_tensor(value) and value.dim() == 0)
+        values = torch.stack([torch.stack([losses[name].detach().float() for name in names]) for losses in shard_losses]).mean(0)
+        if self.processes:  # every process computed as many shards: they agree on a skip
+            values = self.processes.mean(values)
+        return dict(zip(names, values.tolist()))
 
     @property
     def inference_model(self) -> nn.Module:

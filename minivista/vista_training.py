@@ -17,6 +17,7 @@ import torch
 
 from .atomic_io import cache_key
 from .cross_batch import TermGuard, other_references, cross_batch_step
+from .data_parallel import SINGLE, Processes
 from .diffusion import DiffusionConfig
 from .dualae import DualAE, DualAEConfig
 from .style_feature_classifier import (StyleClassifierConfig, accuracy, load_style_classifier, train_style_classifier)
@@ -105,14 +106,15 @@ def style_classifier(data: TokenData, config: StyleClassifierConfig, folder: Pat
 
 def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifier, out: str | Path,
                 stage1_checkpoint: Path, seed: int = 0, device: str = "cpu", progress: bool = False,
-                snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None):
+                snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None, processes: Processes = SINGLE):
     """Train (or resume, or load a finished) VISTA on the frozen `dualae`'s tokens `data` into the folder
     `out`, with the training-only style `classifier` (of pass 2's style term). Returns (trainer, report).
 
     `stage1_checkpoint` is recorded as the DualAE's source. snapshot_every > 0 keeps the weights every so many steps (`training.snapshot_path`) for learning
     curves. The whole state at the end of the content-first steps is kept (`trunk_path`), and a run
     given `trunk` (a run of the same model and tokens) starts from it instead of training those
-    steps again. `until` stops at that step, checkpointed; a later call resumes."""
+    steps again. `until` stops at that step, checkpointed; a later call resumes. Under torchrun,
+    `processes` (data_parallel.from_environment) splits each step's batches between them."""
     config = replace(config, train=replace(config.train, device=device, seed=seed))
     vista_config = replace(config.vista, token_dim=dualae.config.latent_dim, text_dim=data.content["train"][0].text.shape[1],
                            pooled_dim=2 * dualae.config.latent_dim if dualae.config.pooling == "meanstd" else dualae.config.latent_dim,
@@ -125,7 +127,7 @@ def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifie
     if trunk is not None:
         run_config["trunk"] = str(trunk)
     trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt", run_config=run_config, snapshot_every=snapshot_every,
-                      keep_states_at=(config.content_first_steps,) if config.content_first_steps else ())
+                      keep_states_at=(config.content_first_steps,) if config.content_first_steps else (), processes=processes)
     if trunk is not None and trainer.step == 0:
         state = load_checkpoint(trunk)
         if state["step"] != config.content_first_steps:
@@ -140,26 +142,30 @@ def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifie
     content_only = replace(config, use_style_pass=False, use_cycle_pass=False)
     generator = torch.Generator(trainer.device)
 
-    def step(index: int, progress_fraction: float) -> dict:
-        # Every step draws from generators seeded by (seed, step): a run stopped and resumed, or
-        # continued from a trunk, draws what one uninterrupted run draws.
-        rng = np.random.default_rng([seed, index])
-        generator.manual_seed(seed * 1_000_003 + index)
+    def step(index: int, progress_fraction: float, shard) -> dict:
+        # Every step draws from generators seeded by (seed, step, shard): a run stopped and resumed, or
+        # continued from a trunk, draws what one uninterrupted run draws, and each shard of the
+        # global batch (each process) draws its own clips, noise and condition dropout.
+        rng = shard.numpy_rng(seed, index)
+        generator.manual_seed(shard.torch_seed(seed, index))
+        # Whether pass 3 runs is the step's choice, the same in every shard (one shard: as before DDP).
+        whole_step = rng if shard.count == 1 else np.random.default_rng([seed, index])
 
-        def pick(clips, size):
-            return [clips[int(i)] for i in rng.integers(len(clips), size=size)]
+        def pick(clips, size, name):
+            return [clips[int(i)] for i in rng.integers(len(clips), size=shard.size(size, name))]
         before = guard.skipped
         if index < config.content_first_steps:
-            batch = {"content": collate(pick(content, config.content_batch), rng, trainer.device)}
+            batch = {"content": collate(pick(content, config.content_batch, "content_batch"), rng, trainer.device)}
             losses = cross_batch_step(model, content_only, batch, classifier, guard, False, generator)
         else:
-            styled = pick(style, config.style_batch)
-            batches = {"content": collate(pick(content, config.content_batch), rng, trainer.device),
+            styled = pick(style, config.style_batch, "style_batch")
+            batches = {"content": collate(pick(content, config.content_batch, "content_batch"), rng, trainer.device),
                        "style": collate(styled, rng, trainer.device),
-                       "reference": collate(pick(style, config.content_batch), rng, trainer.device)}
+                       "reference": collate(pick(style, config.content_batch, "content_batch"), rng, trainer.device)}
             if config.style_reference == "other":
                 batches["style"]["pooled_video"] = other_references(styled, by_style, rng).to(trainer.device)
-            losses = cross_batch_step(model, config, batches, classifier, guard, bool(rng.random() < config.cycle_probability), generator)
+            run_cycle = bool(whole_step.random() < config.cycle_probability)
+            losses = cross_batch_step(model, config, batches, classifier, guard, run_cycle, generator)
         losses["skipped_terms"] = torch.tensor(float(guard.skipped - before))
         return losses
 

@@ -214,6 +214,33 @@ def test_train_dualae_contrastive_learns_the_style_without_heads(artifacts, tmp_
 
 
 @pytest.mark.slow
+def test_torchrun_trains_both_stages_on_the_ci_scale_as_one_process_with_micro_batches(artifacts, tmp_path):
+    """`torchrun --nproc_per_node=2 -m minivista train-dualae|train` against one process computing the
+    same two shards in turn: rank 0 alone reports, the runs end at their steps, and the first two
+    logged losses (the sharded batch, then the first averaged update) agree. Under bf16 autocast
+    (this preset's "auto" on a chip with bf16 units) rounding makes longer runs drift apart
+    (about 1e-3 in weights after 120 Stage 1 steps); the fp32 equivalence is tests/test_data_parallel.py's."""
+    import os
+    import subprocess
+    import sys
+
+    from minivista.training import load_checkpoint
+    main(["features", "--scale", "ci"])
+    environment = {**os.environ, "OMP_NUM_THREADS": "1"}
+    for command in ("train-dualae", "train"):
+        done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m",
+                               "minivista", command, "--scale", "ci", "--out", str(tmp_path / f"{command}-2")],
+                              capture_output=True, text=True, env=environment, timeout=900)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert done.stdout.count('"processes": 2') == 1                    # rank 0 alone prints
+        main([command, "--scale", "ci", "--micro-batches", "2", "--out", str(tmp_path / f"{command}-1")])
+        two, one = (load_checkpoint(tmp_path / f"{command}-{n}" / "checkpoint.pt") for n in (2, 1))
+        assert two["step"] == one["step"] == two["run_config"]["train"]["steps"]
+        for step in (0, 1):
+            assert two["history"][step]["total"] == pytest.approx(one["history"][step]["total"], rel=1e-3), (command, step)
+
+
+@pytest.mark.slow
 def test_content_first_steps_run_pass_1_alone_and_other_references_train(artifacts, tmp_path):
     from dataclasses import replace
 
