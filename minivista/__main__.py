@@ -11,6 +11,9 @@ Stage 1 and prints its DUALAE_SUMMARY line. `train` trains Stage 2 (and Stage 1 
         --s-text 4.5 --s-style 2.0 --length 120 --seed 0 --out walk.gif --joints walk.npy
 
 `student-copy NOTEBOOK OUT` writes a notebook's copy with its exercises' reference solutions hidden.
+`train-dualae` and `train` also run under torchrun, one process a GPU (docs/paper_scale.md):
+
+    torchrun --nproc_per_node=2 -m minivista train --scale small [--micro-batches M]
 """
 
 from __future__ import annotations

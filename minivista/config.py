@@ -45,7 +45,7 @@ class VideoConfig:
 
 @dataclass(frozen=True)
 class Scale:
-    name: str                          # "ci", "small" or "paper"
+    name: str                          # "ci", "small", "paper" or "dryrun"
     seed: int = 0                      # master seed of the synthetic world
     synth: SynthConfig = field(default_factory=SynthConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
@@ -65,6 +65,9 @@ SCALES = {
     # `python -m minivista link-world`, renders at ViViT-B/16x2's 224 pixels, Kinetics weights.
     "paper": Scale("paper", render=RenderConfig(resolution=224), video=VideoConfig(backbone="b16x2", feature_batch=8),
                    synthetic=False),
+    # The paper scale's data path at the ci's sizes, for a dry run: real-layout datasets linked by
+    # `link-world` (in CI a stand-in that `python -m data_synth.real_layout` writes), the tiny backbone.
+    "dryrun": Scale("dryrun", video=VideoConfig(ssl_steps=15, ssl_batch=8), synthetic=False),
 }
 
 

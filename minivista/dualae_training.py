@@ -47,6 +47,9 @@ STAGE1_PRESETS = {
     "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60, precision="auto"),
                        motion_batch=8, video_batch=8, crop_frames=(40, 64)),
     "small": Stage1Config(),
+    # A few steps of the ci's sizes over real-layout data (docs/paper_scale.md's dry run).
+    "dryrun": Stage1Config(train=TrainConfig(steps=8, lr=1e-3, ema_decay=0.9, checkpoint_every=4, precision="auto"),
+                           motion_batch=8, video_batch=8, crop_frames=(40, 64)),
     # The paper trains 120 epochs and gives no batch size; these are our guesses for one GPU.
     "paper": Stage1Config(dualae=PAPER_DUALAE, train=TrainConfig(steps=60_000, lr=2e-4, ema_decay=0.999, checkpoint_every=2000,
                                                                  precision="auto"),

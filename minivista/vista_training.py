@@ -72,6 +72,9 @@ STAGE2_PRESETS = {
                        content_first_steps=30),
     "small": Stage2Config(vista=VISTA_PRESETS["small"], train=stage2_training(steps=2500, lr=5e-4, ema_decay=0.995),
                           content_first_steps=1500),
+    "dryrun": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=8, lr=1e-3, ema_decay=0.9, checkpoint_every=4),
+                           content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=20, batch=16),
+                           content_first_steps=4),
     # CLIP's text tower ($MINIVISTA_CLIP_WEIGHTS); steps and batches are our guesses for one GPU.
     "paper": Stage2Config(vista=VISTA_PRESETS["paper"], text_encoder="clip", content_batch=64, style_batch=64,
                           train=stage2_training(steps=100_000, lr=2e-4, ema_decay=0.9999, checkpoint_every=5000)),

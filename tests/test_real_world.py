@@ -165,3 +165,63 @@ def test_link_world_command(real_datasets, tmp_path, monkeypatch):
         main(["link-world", "--humanml3d", str(humanml3d), "--style100", str(style100), "--scale", "small"])
     with pytest.raises(ValueError, match="transfer set"):
         main(["evaluate", "--scale", "paper"])
+
+
+# ---------------------------------------------------------------------------------------------
+# The dry run: a stand-in in the real layout, through the paper scale's data path
+# ---------------------------------------------------------------------------------------------
+
+def test_the_stand_in_writes_humanml3d_263_dims_from_the_world(ci_world, tmp_path):
+    from data_synth.real_layout import features_263, write_real_layout
+    from minivista.skeleton import OFFSET_DIRECTIONS, PARENTS
+    humanml3d, style100 = write_real_layout(ci_world, tmp_path)
+    first = read_meta(ci_world / "content")[0]["id"]
+    features = np.load(humanml3d / "new_joint_vecs" / "000000.npy")
+    joints = np.load(ci_world / "content" / "new_joints" / f"{first}.npy")
+    assert features.shape == (len(joints), 263) and np.load(humanml3d / "Std.npy").shape == (263,)
+    assert np.array_equal(features[:, :67], np.load(ci_world / "content" / "new_joint_vecs" / f"{first}.npy"))
+    assert not (style100 / "Mean.npy").exists() and (style100 / "new_joint_vecs" / "Aeroplane_FW_000.npy").exists()
+    # rot: each 6D holds two orthonormal columns whose rotation turns the rest direction onto the bone
+    six = features[:, 67:193].reshape(-1, 21, 6)
+    first_column, second_column = six[..., :3], six[..., 3:]
+    assert np.allclose(np.linalg.norm(first_column, axis=-1), 1, atol=1e-5)
+    assert np.allclose(np.sum(first_column * second_column, axis=-1), 0, atol=1e-5)
+    third = np.cross(first_column, second_column)
+    rotation = np.stack([first_column, second_column, third], axis=-1)                 # (T, 21, 3, 3)
+    rest = OFFSET_DIRECTIONS[1:] / np.linalg.norm(OFFSET_DIRECTIONS[1:], axis=-1, keepdims=True)
+    turned = np.einsum("tjab,jb->tja", rotation, rest)
+    world_bones = joints[:, 1:] - joints[:, list(PARENTS[1:])]
+    assert np.allclose(turned[..., 1], world_bones[..., 1] / np.linalg.norm(world_bones, axis=-1), atol=1e-4)  # yaw leaves Y
+    # local velocity: the pelvis's horizontal speed and climb; foot contacts: a still foot is in contact
+    pelvis = features[:-1, 193:196]
+    step = joints[1:, 0] - joints[:-1, 0]
+    assert np.allclose(np.linalg.norm(pelvis[:, [0, 2]], axis=-1), np.linalg.norm(step[:, [0, 2]], axis=-1), atol=1e-5)
+    assert np.allclose(pelvis[:, 1], step[:, 1], atol=1e-6)
+    still = np.repeat(joints[:1], 5, axis=0)
+    assert (features_263(np.zeros((5, 67), np.float32), still)[:, 259:263] == 1).all()
+
+
+@pytest.mark.slow
+def test_a_dry_run_of_the_paper_data_path_links_trains_and_samples(ci_world, tmp_path, monkeypatch):
+    """`link-world` over the stand-in, then `train` (Stage 1 first) and `sample` on the `dryrun` scale:
+    the real path (symbolic links, 263-dim files read as 67, HumanML3D's statistics, renders of
+    new_joints/) at the ci's widths, 8 steps a stage."""
+    from data_synth.real_layout import write_real_layout
+    from minivista.__main__ import main
+    from minivista.training import load_checkpoint
+    monkeypatch.setenv("MINIVISTA_ARTIFACTS", str(tmp_path / "artifacts"))
+    humanml3d, style100 = write_real_layout(ci_world, tmp_path / "datasets")
+    main(["link-world", "--scale", "dryrun", "--humanml3d", str(humanml3d), "--style100", str(style100)])
+    scale = get_scale("dryrun")
+    world = world_dir(scale)
+    assert (world / "style" / "new_joint_vecs").resolve() == (style100 / "new_joint_vecs").resolve()
+    assert np.load(world / "content" / "new_joint_vecs" / "000000.npy").shape[1] == 263
+    main(["train", "--scale", "dryrun"])
+    stage1 = load_checkpoint(pipeline.dualae_run_dir(scale) / "checkpoint.pt")
+    stage2 = load_checkpoint(pipeline.vista_run_dir(scale) / "checkpoint.pt")
+    assert stage1["step"] == stage2["step"] == 8 and not (stage1["skipped"] or stage2["skipped"])
+    assert all(np.isfinite(h["total"]) for h in stage1["history"] + stage2["history"])
+    main(["sample", "--scale", "dryrun", "--text", "a person walks forward", "--style", "Aeroplane", "--out",
+          str(tmp_path / "walk.gif"), "--joints", str(tmp_path / "walk.npy")])
+    walk = np.load(tmp_path / "walk.npy")
+    assert walk.shape == (120, 22, 3) and np.isfinite(walk).all()
