@@ -29,10 +29,11 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from minivista.atomic_io import atomic_save_npy, atomic_write_text
 from minivista.data import read_meta
-from minivista.motion import facing_angles
+from minivista.motion import _rotate_y as rotate_y, facing_angles
 from minivista.skeleton import FOOT_JOINTS_LEFT, FOOT_JOINTS_RIGHT, OFFSET_DIRECTIONS, PARENTS
 
 HUMANML3D_DIM = 263
@@ -41,10 +42,8 @@ SPLITS = ("train", "val", "test")
 
 
 def _in_facing_frame(vectors: np.ndarray, facing: np.ndarray) -> np.ndarray:
-    """(T, J, 3) world vectors rotated about Y by each frame's facing angle (T,), as the ric dims are."""
-    cos, sin = np.cos(facing)[:, None], np.sin(facing)[:, None]
-    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
-    return np.stack([cos * x + sin * z, y, -sin * x + cos * z], axis=-1)
+    """(T, J, 3) world vectors turned about Y by each frame's facing angle (T,), as the ric dims are."""
+    return rotate_y(torch.from_numpy(vectors), torch.from_numpy(facing)[:, None]).numpy()
 
 
 def _swing(rest: np.ndarray, bone: np.ndarray) -> np.ndarray:

@@ -122,9 +122,10 @@ def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Pa
 
     scale = get_scale(scale_name, seed)
     processes, device = from_environment(device, micro_batches)   # torchrun's processes, or this one alone
-    run = pipeline.variant_dualae_run if variant else pipeline.dualae_run
-    trainer, data = run(scale, *([variant] if variant else []), device=device, progress=processes.is_main, out=out,
-                        processes=processes)
+    if variant:
+        trainer, data = pipeline.variant_dualae_run(scale, variant, device, processes.is_main, out, processes)
+    else:
+        trainer, data = pipeline.dualae_run(scale, device=device, progress=processes.is_main, out=out, processes=processes)
     metrics = {}
     if processes.is_main:  # the held-out evaluation is single-process: rank 0 alone
         metrics = evaluate(trainer.inference_model, data, "test", device)

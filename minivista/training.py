@@ -118,6 +118,9 @@ class Trainer:
         self.seconds = 0.0
         if self.checkpoint and self.checkpoint.exists():
             self._resume()
+        # DDP around the step (data_parallel.wrap) where several processes train together; every
+        # process has loaded the same checkpoint, and DDP copies rank 0's weights to the others.
+        self._ddp = wrap(self.model, processes, self.device) if processes and processes.distributed else None
 
     # -----------------------------------------------------------------------------------------
 
@@ -206,7 +209,7 @@ class Trainer:
             shard_losses, finite = [], True
             for k, shard in enumerate(shards):
                 last_shard = k == len(shards) - 1  # DDP averages the accumulated gradients in the last backward pass
-                accumulating = processes and processes.distributed and not last_shard
+                accumulating = self._ddp is not None and not last_shard
                 with self._ddp.no_sync() if accumulating else contextlib.nullcontext():
                     with autocast:
                         losses = forward(step, step / max(self.config.steps, 1), shard)
@@ -248,12 +251,10 @@ class Trainer:
         return self.history
 
     def _distributed_forward(self, step_fn: Callable) -> Callable:
-        """step_fn run inside DDP's forward (data_parallel.wrap), so that its backward pass averages the
-        gradients over the processes; a lone process calls it as it is."""
-        if not self.processes.distributed:
+        """step_fn run inside DDP's forward, so that its backward pass averages the gradients over the
+        processes; a lone process calls it as it is."""
+        if self._ddp is None:
             return step_fn
-        if not hasattr(self, "_ddp"):
-            self._ddp = wrap(self.model, self.processes, self.device)
         return lambda step, fraction, shard: self._ddp(step_fn, step, fraction, shard)
 
     def _logged(self, shard_losses: list[dict]) -> dict:
