@@ -67,9 +67,11 @@ def stage1_step(batch: int, rng):
     model, critic = DualAE(config), Discriminator(config)
     frames = max(STAGE1_PRESETS["paper"].crop_frames)
 
+    def draw(*shape):                  # inputs from the caller's generator, as stage2_step's clips
+        return torch.from_numpy(rng.standard_normal(shape).astype(np.float32))
+
     def step():
-        motion, paired = torch.randn(batch, frames, 67), torch.randn(batch, frames, 67)
-        video = torch.randn(batch, 2, frames // 4, VIVIT_DIM)
+        motion, paired, video = draw(batch, frames, 67), draw(batch, frames, 67), draw(batch, 2, frames // 4, VIVIT_DIM)
         losses = dualae_losses(model, critic, motion, paired, video, torch.arange(batch) % STYLES, 0.9, decode_video=False)
         return losses["total"]
     return step, (model, critic)

@@ -64,9 +64,6 @@ class Shard:
         return int(np.random.SeedSequence([seed, step, self.index, self.count]).generate_state(1)[0])
 
 
-WHOLE = Shard(0, 1)
-
-
 @dataclass(frozen=True)
 class Processes:
     rank: int = 0                      # this process, 0 <= rank < world_size (torchrun's RANK)

@@ -1,7 +1,7 @@
 """A small training loop that every stage reuses.
 
     trainer = Trainer(model, TrainConfig(...), checkpoint="run/ckpt.pt", run_config={...})
-    history = trainer.fit(step_fn)       # step_fn(step, progress) -> {"total": loss, "name": loss, ...}
+    history = trainer.fit(step_fn)       # step_fn(step, progress, shard) -> {"total": loss, "name": loss, ...}
 
 It does what every stage needs and nothing more: AdamW, gradient-norm clipping, an optional EMA of
 the weights, bf16 mixed precision where the chip computes bf16 natively, a tqdm progress bar, a
@@ -10,8 +10,9 @@ file, then rename) holding the run's config, from which `fit` resumes. Extra mod
 optimisers (a GAN's discriminator) are checkpointed alongside.
 Non-finite losses skip the step and are counted, never silently trained on.
 
-Given `processes` (data_parallel.py, from torchrun), a step's global batch is cut into shards that
-the processes compute in turn (gradient accumulation) and DDP averages; rank 0 alone writes.
+A step's global batch is cut into shards (data_parallel.py): one, the whole batch, in a lone process;
+under torchrun, parts that the processes compute in turn (gradient accumulation) and DDP averages,
+rank 0 alone writing. The step function is told which shard it computes.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import torch
 from torch import nn
 
 from .atomic_io import atomic_torch_save
-from .data_parallel import WHOLE, Processes, wrap
+from .data_parallel import SINGLE, Processes, wrap
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,9 @@ class EMA:
 class Trainer:
     def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
                  run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
-                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes | None = None):
+                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes = SINGLE):
         self.config = config
-        self.processes = processes     # None: step_fn(step, fraction) on the whole batch; else step_fn(step, fraction, shard)
+        self.processes = processes     # who trains together (data_parallel.SINGLE: this process alone) and how the batch splits
         self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
         self.keep_states_at = tuple(keep_states_at)  # steps whose whole state is kept (`kept_state_path`): runs start from it
         self.device = resolve_device(config.device)
@@ -120,7 +121,7 @@ class Trainer:
             self._resume()
         # DDP around the step (data_parallel.wrap) where several processes train together; every
         # process has loaded the same checkpoint, and DDP copies rank 0's weights to the others.
-        self._ddp = wrap(self.model, processes, self.device) if processes and processes.distributed else None
+        self._ddp = wrap(self.model, processes, self.device) if processes.distributed else None
 
     # -----------------------------------------------------------------------------------------
 
@@ -142,7 +143,7 @@ class Trainer:
     @property
     def writes(self) -> bool:
         """Whether this process writes checkpoints (rank 0 of a data-parallel run, or a lone process)."""
-        return self.processes is None or self.processes.is_main
+        return self.processes.is_main
 
     def save(self) -> None:
         if self.checkpoint and self.writes:
@@ -187,8 +188,8 @@ class Trainer:
     def fit(self, step_fn: Callable, progress: bool = False, description: str = "training",
             after_step: Callable[[list[dict]], None] | None = None, until: int | None = None) -> list[dict]:
         """Run until config.steps (or stop at step `until`, checkpointed, to resume later); step_fn(step,
-        fraction_done) returns a dict of losses with "total" (with `processes`: step_fn(step,
-        fraction_done, shard), the losses of that shard of the step's global batch).
+        fraction_done, shard) returns a dict of losses with "total", the losses of that shard of the
+        step's global batch (a lone process has one shard: the whole batch).
 
         after_step(losses of each shard), when given, runs after the optimiser step: the place to update
         a second network (a GAN's critic) whose weights the generator's graph still needed.
@@ -199,8 +200,8 @@ class Trainer:
             from tqdm.auto import tqdm
             iterator = tqdm(iterator, desc=description, initial=self.step, total=last)
         processes = self.processes
-        shards = processes.shards() if processes else [WHOLE]
-        forward = self._distributed_forward(step_fn) if processes else (lambda step, fraction, shard: step_fn(step, fraction))
+        shards = processes.shards()
+        forward = self._distributed_forward(step_fn)
         start = time.perf_counter()
         self.model.train()
         autocast = torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
@@ -215,7 +216,7 @@ class Trainer:
                         losses = forward(step, step / max(self.config.steps, 1), shard)
                     shard_losses.append(losses)
                     # Every process must agree to skip, or DDP's averaging would wait for one that skipped.
-                    finite = processes.all_finite(losses["total"]) if processes else bool(torch.isfinite(losses["total"]))
+                    finite = processes.all_finite(losses["total"])
                     if not finite:
                         break
                     (losses["total"] / len(shards)).backward()   # g = (1/M) sum_m grad L_m, averaged over processes by DDP
@@ -246,8 +247,7 @@ class Trainer:
                     atomic_torch_save(kept_state_path(self.checkpoint, self.step), self.state())
         self.seconds += time.perf_counter() - start
         self.model.eval()
-        if processes:
-            processes.barrier()  # no process reads the checkpoint before rank 0 has written it
+        processes.barrier()  # no process reads the checkpoint before rank 0 has written it
         return self.history
 
     def _distributed_forward(self, step_fn: Callable) -> Callable:
@@ -261,8 +261,7 @@ class Trainer:
         """A step's scalar losses for the history: the mean over its shards, on every process alike."""
         names = sorted(name for name, value in shard_losses[0].items() if torch.is_tensor(value) and value.dim() == 0)
         values = torch.stack([torch.stack([losses[name].detach().float() for name in names]) for losses in shard_losses]).mean(0)
-        if self.processes:  # every process computed as many shards: they agree on a skip
-            values = self.processes.mean(values)
+        values = self.processes.mean(values)   # every process computed as many shards: they agree on a skip
         return dict(zip(names, values.tolist()))
 
     @property

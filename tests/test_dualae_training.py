@@ -32,7 +32,7 @@ def test_load_dualae_restores_the_trained_weights_and_normaliser(tmp_path):
     model = DualAE(STAGE1_CONFIG, mean, std, video_mean, video_std)
     trainer = Trainer(model, TrainConfig(steps=1, ema_decay=None), tmp_path / "ckpt.pt",
                       run_config={"dualae": STAGE1_CONFIG.__dict__})
-    trainer.fit(lambda i, p: {"total": model.decode(model.encode_motion(torch.randn(2, 8, 67))).pow(2).mean()})
+    trainer.fit(lambda i, p, shard: {"total": model.decode(model.encode_motion(torch.randn(2, 8, 67))).pow(2).mean()})
     loaded = load_dualae(tmp_path / "ckpt.pt")
     motion = torch.randn(1, 16, 67)
     assert torch.allclose(loaded.decode(loaded.encode_motion(motion)), model.eval().decode(model.encode_motion(motion)))

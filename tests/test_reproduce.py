@@ -155,6 +155,33 @@ def test_sample_reads_a_video_file_and_writes_what_the_model_saw(artifacts, tmp_
 
 
 @pytest.mark.slow
+def test_main_writes_the_world_animation_the_renders_and_nine_samples(artifacts, tmp_path, capsys):
+    """The README's main job (`scripts/main.sh` runs `python -m minivista main`) at the CI scale: the
+    walk of each paper style as one 3 x 2 animation, both views of each as a strip, then every
+    prompt in every style sampled as its own animation, and a summary that names them all."""
+    from PIL import Image
+
+    from data_synth.styles import PAPER_STYLES
+    from minivista.__main__ import MAIN_PROMPTS, MAIN_STYLES
+
+    out = tmp_path / "outputs"
+    main(["main", "--scale", "ci", "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scale"] == "ci" and summary["rendered_clips"] == [f"{s}_FW_000" for s in ("neutral",) + PAPER_STYLES]
+    walk = Image.open(out / "styles_walk.gif")
+    assert walk.n_frames > 10 and walk.info["duration"] == 100                      # 10 fps
+    assert walk.width > walk.height                                                 # three panels across, two down
+    strip = np.asarray(Image.open(out / "styles_front_left.png"))
+    assert strip.shape == (2 * 64, len(summary["rendered_clips"]) * 64, 3)          # front above left, one column a style
+    samples = summary["samples"]
+    assert [(s["text"], s["style"]) for s in samples] == [(t, style) for style in MAIN_STYLES for t in MAIN_PROMPTS]
+    for sample in samples:
+        movie = Image.open(sample["gif"])
+        assert movie.n_frames == 60 and sample["seed"] == 0                            # 120 frames at 10 fps
+    assert str(out / "summary.json") in capsys.readouterr().out
+
+
+@pytest.mark.slow
 def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifacts, tmp_path):
     """Each process's torch generator starts from a seed of its own, so a network built before
     seeding differs from process to process (two 1000-step VISTAs of one seed did)."""

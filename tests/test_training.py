@@ -17,7 +17,7 @@ def _tiny_trainer(tmp_path, steps, seed=0):
 
 
 def _step(model):
-    def step(index, progress):
+    def step(index, progress, shard):
         g = torch.Generator().manual_seed(index)
         x = torch.randn(16, 4, generator=g)
         return {"total": (model(x) - x.sum(1, keepdim=True)).pow(2).mean()}
@@ -33,10 +33,10 @@ def test_frozen_parameters_stay_and_resume_continues_exactly(tmp_path):
     half_model, half = _tiny_trainer(tmp_path / "b", 6)
     step = _step(half_model)
 
-    def interrupted(index, progress):
+    def interrupted(index, progress, shard):
         if index == 4:
             raise KeyboardInterrupt  # the run dies after its step-4 checkpoint
-        return step(index, progress)
+        return step(index, progress, shard)
     with pytest.raises(KeyboardInterrupt):
         half.fit(interrupted)
     resumed_model, resumed = _tiny_trainer(tmp_path / "b", 6)
@@ -57,7 +57,7 @@ def test_resume_refuses_another_runs_checkpoint(tmp_path):
 def test_non_finite_losses_are_skipped_and_counted(tmp_path):
     model, trainer = _tiny_trainer(tmp_path, 3)
     before = [p.clone() for p in model.parameters()]
-    trainer.fit(lambda i, p: {"total": model(torch.ones(1, 4)).sum() * float("nan")})
+    trainer.fit(lambda i, p, shard: {"total": model(torch.ones(1, 4)).sum() * float("nan")})
     assert trainer.skipped == 3 and all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
 
 
@@ -69,7 +69,7 @@ def test_bf16_autocast_trains_in_bf16_and_keeps_weights_losses_and_eval_in_fp32(
     trainer = Trainer(model, TrainConfig(steps=2, precision="bf16", ema_decay=0.5), tmp_path / "ckpt.pt")
     before = [p.clone() for p in model.parameters()]
 
-    def step(index, progress):
+    def step(index, progress, shard):
         losses = dualae_losses(model, critic, *stage1_batch(), progress=0.9, decode_video=bool(index % 2))
         assert all(losses[name].dtype == torch.float32 for name in ("total", "pose", "alignment", "style"))
         return losses

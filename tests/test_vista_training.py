@@ -14,7 +14,7 @@ def test_a_short_training_run_lowers_the_loss(tmp_path):
     trainer = Trainer(model, TrainConfig(steps=80, lr=3e-3, ema_decay=None), tmp_path / "ckpt.pt")
     fixed = [batches(seed) for seed in range(4)]
     guard, cls = TermGuard(), classifier()
-    history = trainer.fit(lambda step, _: cross_batch_step(model, config, fixed[step % 4], cls, guard, run_cycle=step % 2 == 0,
+    history = trainer.fit(lambda step, _fraction, _shard: cross_batch_step(model, config, fixed[step % 4], cls, guard, run_cycle=step % 2 == 0,
                                                       generator=torch.Generator().manual_seed(step)))
     first = np.mean([h["content/diffusion"] + h["style/diffusion"] for h in history[:10]])
     last = np.mean([h["content/diffusion"] + h["style/diffusion"] for h in history[-10:]])
@@ -27,7 +27,7 @@ def test_snapshots_keep_the_state_at_every_interval(tmp_path):
     model, config = tiny_vista(), Stage2Config(vista=VISTA_CONFIG, use_cycle_pass=False)
     trainer = Trainer(model, TrainConfig(steps=6, lr=1e-3, ema_decay=0.9), tmp_path / "checkpoint.pt", snapshot_every=3)
     fixed, cls, guard = batches(), classifier(), TermGuard()
-    trainer.fit(lambda step, _: cross_batch_step(model, config, fixed, cls, guard, run_cycle=False))
+    trainer.fit(lambda step, _fraction, _shard: cross_batch_step(model, config, fixed, cls, guard, run_cycle=False))
     assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["step-000003.pt", "step-000006.pt"]
     third, sixth = load_checkpoint(snapshot_path(tmp_path / "checkpoint.pt", 3)), load_checkpoint(tmp_path / "checkpoint.pt")
     assert third["step"] == 3 and sixth["step"] == 6

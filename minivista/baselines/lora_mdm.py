@@ -243,7 +243,7 @@ def train_lora_mdm(config: LoRAMDMConfig, data: TokenData, features: dict, text_
     model = LoRAMDM(config)
     prior = Trainer(model.mdm, replace(config.prior_train, seed=seed, device=device), out / "prior.pt", run_config=run_config)
 
-    def prior_step(index, _):
+    def prior_step(index, _fraction, _shard):   # a lone process: the shard is the whole batch
         rng = np.random.default_rng([seed, index])
         generator.manual_seed(seed * 1_000_003 + index)
         return {"total": _denoising_loss(model.mdm, diffusion, content_batch(rng), generator)}
@@ -258,7 +258,7 @@ def train_lora_mdm(config: LoRAMDMConfig, data: TokenData, features: dict, text_
     adaptor = Trainer(model.mdm, replace(config.adaptor_train, seed=seed, device=device), out / "adaptor.pt",
                       run_config={**run_config, "prior": str(out / "prior.pt")})
 
-    def adaptor_step(index, _):
+    def adaptor_step(index, _fraction, _shard):
         rng = np.random.default_rng([seed, 1, index])
         generator.manual_seed(seed * 1_000_003 + 500_009 + index)
         clips = draw(style, config.batch, rng)

@@ -301,7 +301,7 @@ def train_smoodi(config: SMooDiConfig, dualae: DualAE, data: TokenData, features
 
     prior = Trainer(model.prior, replace(config.prior_train, seed=seed, device=device), out / "prior.pt", run_config=run_config)
 
-    def prior_step(index, _):
+    def prior_step(index, _fraction, _shard):   # a lone process: the shard is the whole batch
         rng = np.random.default_rng([seed, index])
         generator.manual_seed(seed * 1_000_003 + index)
         return {"total": _denoising_loss(model, diffusion, content_batch(rng), generator)}
@@ -315,7 +315,7 @@ def train_smoodi(config: SMooDiConfig, dualae: DualAE, data: TokenData, features
                       run_config={**run_config, "prior": str(out / "prior.pt")})
     shuffle = torch.Generator()
 
-    def adaptor_step(index, _):
+    def adaptor_step(index, _fraction, _shard):
         rng = np.random.default_rng([seed, 1, index])
         generator.manual_seed(seed * 1_000_003 + 500_009 + index)
         shuffle.manual_seed(seed * 1_000_003 + 700_001 + index)
