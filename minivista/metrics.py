@@ -14,6 +14,7 @@ over T-1. Padded frames are masked out, a fault of the public code that we do no
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import norm as normal
 from scipy.stats import t as student_t
 
 from .skeleton import FPS
@@ -148,6 +149,28 @@ def mean_interval(values) -> tuple[float, float]:
     if len(values) < 2:
         return float(values.mean()), float("nan")
     return float(values.mean()), float(student_t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
+
+
+def proportion_interval(share: float, trials: int) -> tuple[float, float]:
+    """The 95% interval (low, high) of a share of successes in `trials` (Wilson's score interval).
+
+    For a rate read from one sampling run (the share of 96 motions whose style is recognised, of 77
+    references whose style a head names), where there are no replications for Student's t. With
+    p the share, n the trials and z = 1.96,
+
+        centre = (p + z²/2n) / (1 + z²/n),   half-width = z / (1 + z²/n) · sqrt(p(1 − p)/n + z²/4n²);
+
+    unlike the normal approximation it stays inside [0, 1] and does not shrink to nothing at a share
+    of 0 or 1. It covers the draw of motions and references, not the spread between trainings."""
+    if trials < 1:
+        raise ValueError(f"a share needs at least one trial, got {trials}")
+    if not 0 <= share <= 1:
+        raise ValueError(f"a share lies in [0, 1], got {share}")
+    z = float(normal.ppf(0.975))
+    shrink = 1 + z ** 2 / trials
+    centre = (share + z ** 2 / (2 * trials)) / shrink
+    half_width = z / shrink * np.sqrt(share * (1 - share) / trials + z ** 2 / (4 * trials ** 2))
+    return max(0.0, float(centre - half_width)), min(1.0, float(centre + half_width))
 
 
 def average_ranks(values) -> np.ndarray:

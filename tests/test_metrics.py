@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from minivista.metrics import diversity, fid, mean_interval, mm_distance, r_precision, retrieval_ranks, style_recognition
+from minivista.metrics import diversity, fid, mean_interval, proportion_interval, mm_distance, r_precision, retrieval_ranks, style_recognition
 
 
 def test_fid_of_identical_sets_is_zero_and_of_shifted_gaussians_is_known():
@@ -48,6 +48,20 @@ def test_mean_interval_is_students_t_with_n_minus_one_degrees_of_freedom():
     assert abs(mean_interval([0.0, 1.0, 2.0])[1] - 4.302653 / np.sqrt(3)) < 1e-5  # three seeds: t(0.975, 2) = 4.30
     mean, half = mean_interval([7.0])
     assert mean == 7.0 and np.isnan(half)  # one seed gives no interval
+
+
+def test_proportion_interval_is_wilsons_score_interval():
+    # Newcombe (1998), Statistics in Medicine 17:857, Table I: 81 of 263 -> 0.2553 to 0.3662; 0 of 10 -> 0 to 0.2775
+    low, high = proportion_interval(81 / 263, 263)
+    assert abs(low - 0.2553) < 1e-4 and abs(high - 0.3662) < 1e-4
+    low, high = proportion_interval(0.0, 10)
+    assert low == 0.0 and abs(high - 0.2775) < 1e-4           # no successes still leaves room above
+    assert proportion_interval(1.0, 10) == pytest.approx((1 - 0.2775, 1.0), abs=1e-4)   # symmetric
+    assert np.diff(proportion_interval(0.5, 400))[0] < np.diff(proportion_interval(0.5, 100))[0]  # narrows with n
+    with pytest.raises(ValueError, match="at least one trial"):
+        proportion_interval(0.5, 0)
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        proportion_interval(1.2, 10)
 
 
 def test_diversity_never_pairs_a_motion_with_itself():
