@@ -1,6 +1,10 @@
 """Stage 1 at a scale: the frozen backbone's feature throughput, DualAE training time, and the budgets.
 
-    python benchmarks/bench_dualae.py --scale small [--device cpu]
+    python benchmarks/bench_dualae.py --scale small [--device cpu] [--steps N]
+
+`--steps N` trains the preset with N steps instead (its own run folder; the curriculum's phases are
+fractions of training, so they shrink with it): how much of Stage 1 a shorter run keeps, for a cold
+start on a CPU without bf16 units (docs/build_order.md).
 
 Budgets (issue 3, held-out clips; MPJPE with the pelvis aligned per frame): motion-branch MPJPE <= 3 cm, video-branch MPJPE <= 6 cm, style
 token probe >= 95%, training <= 10 minutes. Last line: DUALAE_SUMMARY ... (as notebook 04 prints).
@@ -8,6 +12,7 @@ token probe >= 95%, training <= 10 minutes. Last line: DUALAE_SUMMARY ... (as no
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -24,6 +29,7 @@ def main():
     parser.add_argument("--scale", default="small")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=None, help="train the preset with this many steps (default: its own)")
     args = parser.parse_args()
     scale = get_scale(args.scale, args.seed)
     print(scale.describe())
@@ -38,10 +44,13 @@ def main():
         clip_features(backbone, video, scale.video.feature_batch, args.device)
     print(f"feature extraction: {len(videos) / (time.perf_counter() - start):.1f} clips/s (both views, {torch.get_num_threads()} threads)")
 
-    checkpoint = pipeline.dualae_run_dir(scale) / "checkpoint.pt"  # the default config's run
+    config, name = pipeline.stage1_config(scale), "dualae"
+    if args.steps:
+        config, name = replace(config, train=replace(config.train, steps=args.steps)), f"dualae-{args.steps}-steps"
+    checkpoint = pipeline.dualae_run_dir(scale, name, config) / "checkpoint.pt"
     if checkpoint.exists():
         print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")
-    trainer, data = pipeline.dualae_run(scale, device=args.device, progress=True)
+    trainer, data = pipeline.dualae_run(scale, config, name, device=args.device, progress=True)
     print(f"DualAE training: {trainer.step} steps in {trainer.seconds / 60:.1f} min at {trainer.precision} (budget 10 min), "
           f"{trainer.skipped} skipped non-finite steps")
     metrics = evaluate(trainer.inference_model, data, "test", args.device)
