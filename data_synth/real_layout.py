@@ -33,7 +33,7 @@ import torch
 
 from minivista.atomic_io import atomic_save_npy, atomic_write_text
 from minivista.data import read_meta
-from minivista.motion import _rotate_y as rotate_y, facing_angles
+from minivista.motion import facing_angles, rotate_y
 from minivista.skeleton import FOOT_JOINTS_LEFT, FOOT_JOINTS_RIGHT, OFFSET_DIRECTIONS, PARENTS
 
 HUMANML3D_DIM = 263

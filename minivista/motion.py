@@ -55,7 +55,7 @@ def _as_tensor(array, trailing_shape: tuple[int, ...], name: str, min_frames: in
     return tensor, is_numpy
 
 
-def _rotate_y(vectors: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+def rotate_y(vectors: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     """Rotate (..., 3) vectors about +Y by `angle` (broadcast against vectors[..., 0])."""
     cos, sin = torch.cos(angle), torch.sin(angle)
     x, y, z = vectors.unbind(-1)
@@ -115,11 +115,11 @@ def joints_to_features(joints):
     root = joints[..., 0, :]                                             # (..., T, 3)
 
     rotation_velocity = _wrap_angle(facing[..., 1:] - facing[..., :-1]) / 2          # (..., T-1)
-    root_velocity = _rotate_y(root[..., 1:, :] - root[..., :-1, :], facing[..., 1:])  # (..., T-1, 3)
+    root_velocity = rotate_y(root[..., 1:, :] - root[..., :-1, :], facing[..., 1:])  # (..., T-1, 3)
     local = joints[..., 1:, :].clone()                                   # (..., T, 21, 3)
     local[..., 0] = local[..., 0] - root[..., None, 0]
     local[..., 2] = local[..., 2] - root[..., None, 2]
-    local = _rotate_y(local, facing[..., None])
+    local = rotate_y(local, facing[..., None])
     features = torch.cat([
         rotation_velocity[..., :, None],
         root_velocity[..., [0, 2]],
@@ -141,10 +141,10 @@ def features_to_joints(features):
     velocity = torch.zeros(features.shape[:-1] + (3,), dtype=features.dtype, device=features.device)
     velocity[..., 1:, 0] = features[..., :-1, 1]
     velocity[..., 1:, 2] = features[..., :-1, 2]
-    root = torch.cumsum(_rotate_y(velocity, -facing), dim=-2)            # (..., T, 3)
+    root = torch.cumsum(rotate_y(velocity, -facing), dim=-2)            # (..., T, 3)
     root[..., 1] = features[..., 3]
     local = features[..., 4:FEATURE_DIM].unflatten(-1, (NUM_JOINTS - 1, 3))
-    joints = _rotate_y(local, -facing[..., None])                        # (..., T, 21, 3)
+    joints = rotate_y(local, -facing[..., None])                        # (..., T, 21, 3)
     joints = torch.cat([root[..., None, :], joints + root[..., None, :] * torch.tensor(
         [1.0, 0.0, 1.0], dtype=features.dtype, device=features.device)], dim=-2)
     return joints.numpy() if is_numpy else joints
@@ -161,7 +161,7 @@ def canonicalize(joints):
     joints[..., 1] = joints[..., 1] - joints[..., 1].amin(dim=(-2, -1), keepdim=True)
     start = joints[..., :1, :1, :] * torch.tensor([1.0, 0.0, 1.0], dtype=joints.dtype, device=joints.device)
     joints = joints - start
-    joints = _rotate_y(joints, facing_angles(joints)[..., :1, None])
+    joints = rotate_y(joints, facing_angles(joints)[..., :1, None])
     return joints.numpy() if is_numpy else joints
 
 
