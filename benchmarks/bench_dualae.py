@@ -12,7 +12,6 @@ token probe >= 95%, training <= 10 minutes. Last line: DUALAE_SUMMARY ... (as no
 
 import argparse
 import time
-from dataclasses import replace
 
 import numpy as np
 import torch
@@ -44,9 +43,7 @@ def main():
         clip_features(backbone, video, scale.video.feature_batch, args.device)
     print(f"feature extraction: {len(videos) / (time.perf_counter() - start):.1f} clips/s (both views, {torch.get_num_threads()} threads)")
 
-    config, name = pipeline.stage1_config(scale), "dualae"
-    if args.steps:
-        config, name = replace(config, train=replace(config.train, steps=args.steps)), f"dualae-{args.steps}-steps"
+    config, name = pipeline.shortened_stage1_config(scale, args.steps) if args.steps else (pipeline.stage1_config(scale), "dualae")
     checkpoint = pipeline.dualae_run_dir(scale, name, config) / "checkpoint.pt"
     if checkpoint.exists():
         print(f"reusing the trained DualAE at {checkpoint} (delete it to time training again)")

@@ -242,19 +242,56 @@ def variant_dualae_run(scale: Scale, variant: str, device: str = "cpu", progress
     return dualae_run(scale, stage1_config(scale, variant), f"dualae-{variant}", device, progress, out=out, processes=processes)
 
 
+def finished_state(checkpoint: Path) -> dict | None:
+    """A run's checkpoint state where the run has taken all its steps; None where it is missing or unfinished."""
+    state = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    return state if state is not None and state["step"] >= state["run_config"]["train"]["steps"] else None
+
+
 def dualae(scale: Scale, device: str = "cpu", progress: bool = False, checkpoint: Path | None = None,
            processes: Processes = SINGLE):
     """(the trained DualAE, the style set's features it reads); the scale's default run is trained if missing."""
     default = dualae_run_dir(scale) / "checkpoint.pt"
     checkpoint = Path(checkpoint or default)
-    state = load_checkpoint(checkpoint) if checkpoint.exists() else None
-    if state is None or state["step"] < state["run_config"]["train"]["steps"]:
+    state = finished_state(checkpoint)
+    if state is None:
         if checkpoint != default:
             raise FileNotFoundError(f"Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
                                     "(pipeline.dualae_run with its config and name)")
         dualae_run(scale, device=device, progress=progress, processes=processes)
         state = None  # trained just now: read the finished checkpoint
     return load_dualae(checkpoint, state), style_set_features(scale, device, progress)
+
+
+# The notebooks' cold start (issue 20): a notebook that needs Stage 1 uses the scale's full run where
+# `python -m minivista train` or an earlier notebook finished it, and otherwise trains the preset with
+# fewer steps (its curriculum's phases shrink with it). 2800 steps take 26-42 min in fp32 on two cores;
+# 600 take 5.6, keep the style probe at 1.000 and the motion MPJPE within its 3 cm, and show what
+# notebooks 04 and 05 teach (docs/course.md, "The cold start").
+COLD_STAGE1_STEPS = {"small": 600}
+
+
+def shortened_stage1_config(scale: Scale, steps: int) -> tuple[Stage1Config, str]:
+    """(config, run name) of the scale's Stage 1 preset trained for `steps` steps instead."""
+    preset = stage1_config(scale)
+    return replace(preset, train=replace(preset.train, steps=steps)), f"dualae-{steps}-steps"
+
+
+def lesson_stage1_config(scale: Scale) -> tuple[Stage1Config, str]:
+    """(config, run name) of the Stage 1 a notebook teaches with: the scale's preset ("dualae") where
+    its run is finished or the scale has no shorter run, else the preset with COLD_STAGE1_STEPS."""
+    if scale.name not in COLD_STAGE1_STEPS or finished_state(dualae_run_dir(scale) / "checkpoint.pt") is not None:
+        return stage1_config(scale), "dualae"
+    return shortened_stage1_config(scale, COLD_STAGE1_STEPS[scale.name])
+
+
+def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> Path:
+    """The checkpoint of the Stage 1 run `lesson_stage1_config` names, trained where missing."""
+    config, name = lesson_stage1_config(scale)
+    checkpoint = dualae_run_dir(scale, name, config) / "checkpoint.pt"
+    if finished_state(checkpoint) is None:
+        dualae_run(scale, config, name, device, progress)
+    return checkpoint
 
 
 def text_encoder(scale: Scale, config: Stage2Config | None = None):

@@ -6,6 +6,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import torch
 
 from minivista import pipeline
 from minivista.config import get_scale
@@ -70,3 +71,21 @@ def test_baseline_runs_are_named_by_method_config_and_stage1(tmp_path, monkeypat
     with pytest.raises(ValueError, match="presets for"):
         pipeline.baseline_config(get_scale("paper"), "smoodi")
     assert pipeline.baseline_guidance("smoodi").mode == "3way-text-first"
+
+
+def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one_before(tmp_path, monkeypatch):
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    small, ci = get_scale("small"), get_scale("ci")
+    config, name = pipeline.lesson_stage1_config(small)
+    assert name == f"dualae-{pipeline.COLD_STAGE1_STEPS['small']}-steps"
+    preset = pipeline.stage1_config(small)
+    assert config.train.steps == pipeline.COLD_STAGE1_STEPS["small"] < preset.train.steps
+    assert replace(config, train=replace(config.train, steps=preset.train.steps)) == preset, "only the steps are shortened"
+    full = pipeline.dualae_run_dir(small) / "checkpoint.pt"
+    full.parent.mkdir(parents=True)
+    steps = preset.train.steps
+    torch.save({"step": steps - 1, "run_config": {"train": {"steps": steps}}}, full)
+    assert pipeline.lesson_stage1_config(small)[1] != "dualae", "an unfinished full run is not the lesson's"
+    torch.save({"step": steps, "run_config": {"train": {"steps": steps}}}, full)
+    assert pipeline.lesson_stage1_config(small) == (preset, "dualae")
+    assert pipeline.lesson_stage1_config(ci) == (pipeline.stage1_config(ci), "dualae"), "the ci preset is short already"
