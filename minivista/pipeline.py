@@ -242,9 +242,10 @@ def variant_dualae_run(scale: Scale, variant: str, device: str = "cpu", progress
     return dualae_run(scale, stage1_config(scale, variant), f"dualae-{variant}", device, progress, out=out, processes=processes)
 
 
-def finished_state(checkpoint: Path) -> dict | None:
-    """A run's checkpoint state where the run has taken all its steps; None where it is missing or unfinished."""
-    state = load_checkpoint(checkpoint) if checkpoint.exists() else None
+def finished_state(checkpoint: Path, mmap: bool = False) -> dict | None:
+    """A run's checkpoint state where the run has taken all its steps; None where it is missing or unfinished
+    (`mmap`: its tensors left on disk, for a look at whether it is finished)."""
+    state = load_checkpoint(checkpoint, mmap) if checkpoint.exists() else None
     return state if state is not None and state["step"] >= state["run_config"]["train"]["steps"] else None
 
 
@@ -280,7 +281,7 @@ def shortened_stage1_config(scale: Scale, steps: int) -> tuple[Stage1Config, str
 def lesson_stage1_config(scale: Scale) -> tuple[Stage1Config, str]:
     """(config, run name) of the Stage 1 a notebook teaches with: the scale's preset ("dualae") where
     its run is finished or the scale has no shorter run, else the preset with COLD_STAGE1_STEPS."""
-    if scale.name not in COLD_STAGE1_STEPS or finished_state(dualae_run_dir(scale) / "checkpoint.pt") is not None:
+    if scale.name not in COLD_STAGE1_STEPS or finished_state(dualae_run_dir(scale) / "checkpoint.pt", mmap=True) is not None:
         return stage1_config(scale), "dualae"
     return shortened_stage1_config(scale, COLD_STAGE1_STEPS[scale.name])
 
@@ -289,7 +290,7 @@ def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> 
     """The checkpoint of the Stage 1 run `lesson_stage1_config` names, trained where missing."""
     config, name = lesson_stage1_config(scale)
     checkpoint = dualae_run_dir(scale, name, config) / "checkpoint.pt"
-    if finished_state(checkpoint) is None:
+    if finished_state(checkpoint, mmap=True) is None:
         dualae_run(scale, config, name, device, progress)
     return checkpoint
 

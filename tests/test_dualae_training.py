@@ -1,4 +1,4 @@
-"""dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints and feature caches refuse what is not theirs, video statistics."""
+"""dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints (whole or mapped) and feature caches refuse what is not theirs, video statistics."""
 
 import numpy as np
 import pytest
@@ -15,8 +15,13 @@ def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
     with pytest.raises(FileNotFoundError, match="train first"):
         load_checkpoint(tmp_path / "none.pt")
     (tmp_path / "half.pt").write_bytes(b"\x80\x02half")
-    with pytest.raises(ValueError, match="corrupt"):
-        load_checkpoint(tmp_path / "half.pt")
+    for mmap in (False, True):
+        with pytest.raises(ValueError, match="corrupt"):
+            load_checkpoint(tmp_path / "half.pt", mmap)
+    weights = torch.randn(5, 3)
+    torch.save({"step": 7, "weights": weights}, tmp_path / "whole.pt")
+    mapped = load_checkpoint(tmp_path / "whole.pt", mmap=True)   # the tensors read from the file when touched
+    assert mapped["step"] == 7 and mapped["weights"].equal(weights)
     atomic_save_npz(tmp_path / "f.npz", __key__=np.array("aaaa"), clip=np.zeros((2, 3, 4)))
     assert load_features(tmp_path / "f.npz", "aaaa")["clip"].shape == (2, 3, 4)
     with pytest.raises(ValueError, match="another|holds features of backbone"):
