@@ -226,14 +226,9 @@ def check_mean_interval(student: Callable) -> str:
     return compare(student, mean_interval, cases, "the Student's t interval", 1e-9)
 
 
-# -------------------------------------------------------------------------------------------------
-# A student's copy of a notebook
-# -------------------------------------------------------------------------------------------------
-
 def check_resample(student: Callable) -> str:
-    """resample(frames, times, fps) of notebook 11: for each output time, the frame nearest to it."""
+    """11: student(frames, times, fps) -> for each output time, the frame nearest to it, as video_file.resample."""
     from .video_file import resample
-
     generator = np.random.default_rng(0)
     cases = []
     for rate in (7.0, 24.0, 30000 / 1001, 60.0):
@@ -243,6 +238,42 @@ def check_resample(student: Callable) -> str:
         cases.append((frames, times, 10.0))
     return compare(student, resample, cases, "resample")
 
+
+def check_lora_merge(student: Callable) -> str:
+    """10: student(weight W (d_out, d_in), down A (r, d_in), up B (d_out, r), alpha) -> W + (α / r) B A,
+    as LoRALinear.merged()."""
+    from .baselines.lora_mdm import LoRALinear
+    generator = torch.Generator().manual_seed(12)
+    cases = []
+    for d_in, d_out, rank, alpha in ((8, 8, 2, 4.0), (16, 12, 5, 5.0), (6, 10, 1, 3.0), (32, 32, 5, 10.0)):
+        cases.append((torch.randn(d_out, d_in, generator=generator), torch.randn(rank, d_in, generator=generator),
+                      torch.randn(d_out, rank, generator=generator), alpha))   # B drawn, not 0: a trained adapter
+
+    def reference(weight, down, up, alpha):
+        with torch.random.fork_rng(devices=[]):  # the layers' own initialisation must not move the notebook's RNG
+            layer = LoRALinear(torch.nn.Linear(weight.shape[1], weight.shape[0]), down.shape[0], alpha)
+        with torch.no_grad():
+            layer.base.weight.copy_(weight), layer.down.weight.copy_(down), layer.up.weight.copy_(up)
+        return layer.merged().weight
+    return compare(student, reference, cases, "the merged weight", 1e-6)
+
+
+def check_branch_weights(student: Callable) -> str:
+    """10: student(guidance) -> {(text on, style on): weight} for every guidance form, as guidance.branch_weights
+    (a branch the form does not evaluate has weight 0)."""
+    from .guidance import BRANCHES, NULL, STYLE_ONLY, TEXT_AND_STYLE, TEXT_ONLY, Guidance, branch_weights
+    every_branch = (TEXT_AND_STYLE, TEXT_ONLY, STYLE_ONLY, NULL)
+    rng = np.random.default_rng(13)
+    cases = [(Guidance(mode, *map(float, np.round(rng.uniform(0.5, 8.0, 2), 2))),) for mode in BRANCHES for _ in range(2)]
+
+    def as_vector(weights: Callable):
+        return lambda guidance: [float(weights(guidance).get(branch, 0.0)) for branch in every_branch]
+    return compare(as_vector(student), as_vector(branch_weights), cases, "the branch weights", 1e-9)
+
+
+# -------------------------------------------------------------------------------------------------
+# A student's copy of a notebook
+# -------------------------------------------------------------------------------------------------
 
 def student_source(source: str) -> str:
     """A solution cell's source with its reference solution replaced by the stub, at its indentation."""

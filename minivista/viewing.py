@@ -14,7 +14,7 @@ beneath it, so a walk reads as travel while the body keeps its size. Y is up.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -225,10 +225,3 @@ def save_frame_strip(frames: np.ndarray, path: str | Path, count: int = 8) -> Pa
     Image.fromarray(np.concatenate(list(np.asarray(frames)[picks]), axis=1)).save(buffer, format="PNG")
     return atomic_write_bytes(path, buffer.getvalue())
 
-
-def save_gif(movie: Movie, path: str | Path, fps: float) -> Path:
-    """`movie` written as a GIF played at `fps` frames a second instead of its own rate, atomically
-    (notebook 10's animation, until it is next re-executed with display(movie): docs/course.md)."""
-    if movie_format(path) != "GIF":
-        raise ValueError(f"save_gif writes a .gif, not {path}; use movie.save for an animated .png")
-    return replace(movie, fps=fps).save(path)

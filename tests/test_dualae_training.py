@@ -1,5 +1,7 @@
 """dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints (whole or mapped) and feature caches refuse what is not theirs, video statistics."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -9,6 +11,21 @@ from minivista.dualae import DualAE
 from minivista.atomic_io import atomic_save_npz
 from minivista.training import TrainConfig, Trainer, load_checkpoint
 from minivista.video_features import load_features
+
+
+def in_a_mapping_of(tensor, path):
+    """Whether the tensor's data lies in a memory mapping of the file `path`; None where the OS does not say."""
+    maps = Path("/proc/self/maps")
+    if not maps.exists():
+        return None
+    address = tensor.untyped_storage().data_ptr()
+    for line in maps.read_text().splitlines():
+        fields = line.split(maxsplit=5)
+        if len(fields) == 6 and fields[5] == str(path.resolve()):
+            start, end = (int(bound, 16) for bound in fields[0].split("-"))
+            if start <= address < end:
+                return True
+    return False
 
 
 def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
@@ -22,6 +39,9 @@ def test_missing_or_corrupt_checkpoint_and_foreign_feature_cache(tmp_path):
     torch.save({"step": 7, "weights": weights}, tmp_path / "whole.pt")
     mapped = load_checkpoint(tmp_path / "whole.pt", mmap=True)   # the tensors read from the file when touched
     assert mapped["step"] == 7 and mapped["weights"].equal(weights)
+    whole = load_checkpoint(tmp_path / "whole.pt")
+    assert in_a_mapping_of(mapped["weights"], tmp_path / "whole.pt") is not False  # False: read into memory
+    assert in_a_mapping_of(whole["weights"], tmp_path / "whole.pt") is not True
     atomic_save_npz(tmp_path / "f.npz", __key__=np.array("aaaa"), clip=np.zeros((2, 3, 4)))
     assert load_features(tmp_path / "f.npz", "aaaa")["clip"].shape == (2, 3, 4)
     with pytest.raises(ValueError, match="another|holds features of backbone"):

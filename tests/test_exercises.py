@@ -1,5 +1,6 @@
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ from einops import rearrange
 from minivista import exercises
 from minivista.adaln import modulate, style_weights
 from minivista.exercises import SOLUTION_MARKER, STUDENT_STUB, ExerciseMismatch, student_copy
+from minivista.guidance import branch_weights
 from minivista.metrics import fid, mean_interval
 from minivista.motion import FEATURE_GROUPS
 from minivista.skeleton import forward_kinematics
@@ -50,6 +52,10 @@ def guided_by_hand(epsilon, guidance, base=True):
     return start + guidance.s_text * (epsilon[(True, False)] - null) + guidance.s_style * (epsilon[(False, True)] - null)
 
 
+def text_first_as_additive(guidance):  # SMooDi's form read as if the style term were measured without the text
+    return branch_weights(replace(guidance, mode="3way") if guidance.mode == "3way-text-first" else guidance)
+
+
 def test_each_check_accepts_a_right_answer_and_refuses_a_wrong_one():
     right_and_wrong = [
         (exercises.check_forward_kinematics, forward_kinematics, lambda rotations, root: forward_kinematics(-rotations, root)),
@@ -73,6 +79,9 @@ def test_each_check_accepts_a_right_answer_and_refuses_a_wrong_one():
         (exercises.check_fid, fid, lambda generated, real: float(((generated.mean(0) - real.mean(0)) ** 2).sum())),  # means only
         (exercises.check_mean_interval, mean_interval,
          lambda values: (np.mean(values), 1.96 * np.std(values, ddof=1) / np.sqrt(len(values)))),  # the normal's 1.96
+        (exercises.check_lora_merge, lambda weight, down, up, alpha: weight + alpha / down.shape[0] * up @ down,
+         lambda weight, down, up, alpha: weight + up @ down),                                 # the scale α / r left out
+        (exercises.check_branch_weights, branch_weights, text_first_as_additive),
         (exercises.check_resample, resample,
          lambda frames, times, fps: resample(frames, np.arange(len(times)) / (len(times) / times[-1]), fps)),  # a fixed rate
     ]

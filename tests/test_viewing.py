@@ -3,7 +3,7 @@ import pytest
 from PIL import Image
 
 from data_synth import ACTIONS, perform
-from minivista.viewing import animate_skeletons, animate_with_video, movie_format, save_gif
+from minivista.viewing import animate_skeletons, animate_with_video, movie_format
 
 
 @pytest.fixture(scope="module")
@@ -64,10 +64,3 @@ def test_a_skeleton_beside_its_video_shows_every_video_frame(walk):
     assert movie.frames == 6 and movie.fps == 5
     assert all((a != b).any() for a, b in zip(frames, frames[1:]))
 
-
-def test_save_gif_plays_the_movie_at_the_rate_asked(walk, tmp_path):
-    path = save_gif(animate_skeletons([walk]), tmp_path / "slow.gif", fps=5)
-    with Image.open(path) as image:
-        assert image.info["duration"] == 200 and image.n_frames == 12
-    with pytest.raises(ValueError, match="writes a .gif"):
-        save_gif(animate_skeletons([walk]), tmp_path / "slow.png", fps=5)
