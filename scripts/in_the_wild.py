@@ -7,6 +7,7 @@
     python scripts/in_the_wild.py --study stage1 --scale small --out docs/domain_shift/stage1-small.json
     python scripts/in_the_wild.py --study shifts --remedy --scale small --out docs/domain_shift/randomised-small.json
     python scripts/in_the_wild.py --study transfer --contrastive --scale small --out docs/contrastive/transfer-small.json
+    python scripts/in_the_wild.py --study blend --contrastive --scale small --out docs/contrastive/blend-small.json
 
 Both read the transfer setting's test sources (their references are style test clips), the trained
 Stage 2 run and `reproduce`'s evaluators, at 2-way s = 4.5, and report transfer SRA, R-P3 (top 3),
