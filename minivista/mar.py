@@ -64,11 +64,15 @@ class AdaLNTransformerBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(c.width, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, c.width))
         self.modulation = nn.Sequential(nn.SiLU(), zero_linear(c.width, 6 * c.width))
 
-    def forward(self, x, condition, attend):                                # (B, L, W), (B, W), (B, L) bool
+    def forward(self, x, condition, attend, maps: list | None = None):     # (B, L, W), (B, W), (B, L) bool
+        """`maps`, where given, receives this block's attention weights (B, heads, L, L)."""
         shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.modulation(condition)[:, None].chunk(6, dim=-1)
         q, k, v = rearrange(self.qkv(modulate(self.norm_attention(x), shift_a, scale_a)),
                             "b l (three h d) -> three b h l d", three=3, h=self.heads)
         attended = F.scaled_dot_product_attention(q, k, v, attn_mask=attend[:, None, None, :])
+        if maps is not None:  # the same softmax(q k^T / sqrt(d)) that the fused kernel applies
+            scores = (q @ k.transpose(-1, -2)) / math.sqrt(q.shape[-1])
+            maps.append(scores.masked_fill(~attend[:, None, None, :], float("-inf")).softmax(dim=-1))
         x = x + gate_a * self.attention_out(rearrange(attended, "b h l d -> b l (h d)"))
         return x + gate_m * self.mlp(modulate(self.norm_mlp(x), shift_m, scale_m))
 
@@ -85,8 +89,9 @@ class MARTransformer(nn.Module):
         self.blocks = nn.ModuleList(AdaLNTransformerBlock(c) for _ in range(c.depth))
         self.norm = nn.LayerNorm(c.width, eps=1e-6)
 
-    def forward(self, tokens, valid, text, style_token=None):  # (B, L, C), (B, L) bool, (B, Dt), (B, S)
-        """Context vectors (B, L, W). `tokens` already carry the mask (see `corrupt`)."""
+    def forward(self, tokens, valid, text, style_token=None, maps: list | None = None):  # (B, L, C), (B, L) bool, (B, Dt), (B, S)
+        """Context vectors (B, L, W). `tokens` already carry the mask (see `corrupt`); `maps`, where
+        given, receives every block's attention weights (B, heads, L, L), first block first."""
         batch, length, _ = tokens.shape
         if length > self.config.max_tokens:
             raise ValueError(f"{length} tokens exceed max_tokens={self.config.max_tokens}")
@@ -100,7 +105,7 @@ class MARTransformer(nn.Module):
         x = self.input(tokens) + sinusoidal_positions(length, self.config.width, tokens.device)
         attend = valid | ~valid.any(dim=1, keepdim=True)  # an all-padding row would attend to nothing: NaN
         for block in self.blocks:
-            x = block(x, condition, attend)
+            x = block(x, condition, attend, maps)
         return self.norm(x)                                                  # (B, L, W)
 
 

@@ -111,9 +111,10 @@ class VISTA(nn.Module):
     def decode(self, tokens):                                              # (B, L, C) -> (B, 4L, 67)
         return self.dualae.decode(rearrange(tokens * self.latent_std + self.latent_mean, "b l c -> b c l"))
 
-    def context(self, tokens, valid, text, style_token):
-        """Context vectors (B, L, W); the style reaches the transformer only under early routing."""
-        return self.mar(tokens, valid, text, style_token if self.config.style_routing == "early" else None)
+    def context(self, tokens, valid, text, style_token, maps: list | None = None):
+        """Context vectors (B, L, W); the style reaches the transformer only under early routing.
+        `maps`, where given, receives each block's attention weights (mar.MARTransformer)."""
+        return self.mar(tokens, valid, text, style_token if self.config.style_routing == "early" else None, maps)
 
     def with_mask_latent(self, tokens, masked):
         return torch.where(masked[..., None], self.mar.mask_latent.expand_as(tokens), tokens)
@@ -121,6 +122,26 @@ class VISTA(nn.Module):
     # ---------------------------------------------------------------------------------------------
     # Sampling
     # ---------------------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def sample_positions(self, tokens, masked, wanted, valid, text, style_token, guidance: Guidance,
+                         temperature: float = 1.0, generator=None, batched: bool = True):
+        """Tokens (B, L, C) sampled at the `wanted` positions (zero elsewhere), reading `tokens` where
+        not `masked` and the mask latent where masked: one step of the unmasking loop."""
+        branches = guidance.branches
+        null_text, null_style = torch.zeros_like(text), torch.zeros_like(style_token)
+        tokens = self.with_mask_latent(tokens, masked)
+        # One transformer batch for every branch's condition (late routing: text or null text).
+        texts = torch.cat([text if b[0] else null_text for b in branches])
+        styles = torch.cat([style_token if b[1] else null_style for b in branches])
+        count = len(branches)
+        contexts = self.context(tokens.repeat(count, 1, 1), valid.repeat(count, 1), texts, styles).chunk(count)
+        rows = wanted.nonzero(as_tuple=True)                                 # the tokens to sample
+        per_branch = {b: contexts[k][rows] for k, b in enumerate(branches)}
+        sampled = self.diffmlp.sample(per_branch, style_token[rows[0]], guidance, temperature, generator, batched)
+        out = torch.zeros_like(tokens)
+        out[rows] = sampled
+        return out
 
     @torch.no_grad()
     def sample_tokens(self, text, style_token, lengths, guidance: Guidance, temperature: float = 1.0,
@@ -133,23 +154,10 @@ class VISTA(nn.Module):
         if lengths.min() < 1 or lengths.max() > c.max_tokens:
             raise ValueError(f"lengths must be 1..{c.max_tokens} tokens ({DOWNSAMPLE} frames each), got {lengths.tolist()}")
         valid = torch.arange(int(lengths.max()), device=text.device)[None] < lengths[:, None]   # (B, L)
-        null_text, null_style = torch.zeros_like(text), torch.zeros_like(style_token)
-        branches = guidance.branches
 
         def sample_at(tokens, masked, wanted):
-            tokens = self.with_mask_latent(tokens, masked)
-            # One transformer batch for every branch's condition (late routing: text or null text).
-            texts = torch.cat([text if b[0] else null_text for b in branches])
-            styles = torch.cat([style_token if b[1] else null_style for b in branches])
-            count = len(branches)
-            contexts = self.context(tokens.repeat(count, 1, 1), valid.repeat(count, 1), texts, styles).chunk(count)
-            rows = wanted.nonzero(as_tuple=True)                             # the tokens to sample
-            per_branch = {b: contexts[k][rows] for k, b in enumerate(branches)}
-            style_rows = style_token[rows[0]]
-            sampled = self.diffmlp.sample(per_branch, style_rows, guidance, temperature, generator, batched)
-            out = torch.zeros_like(tokens)
-            out[rows] = sampled
-            return out
+            return self.sample_positions(tokens, masked, wanted, valid, text, style_token, guidance, temperature, generator,
+                                         batched)
         return iterative_unmask(sample_at, valid, c.token_dim, iterations or c.iterations, policy or c.sample_policy, generator,
                                 trace)
 
