@@ -6,7 +6,7 @@ functions take the question apart, one suspect at a time (`scripts/skating.py` r
 
     by_content_code      skating of a setting's outputs grouped by the prompt's 100STYLE content code
                          (FW, BW, FR, BR, SW, SR, ID), beside the true and the generated root speed
-    floor_offset         the same outputs lifted or lowered: how much is feet sunk into the floor
+    floor_offset         the same outputs lifted or lowered: how much of it is feet sunk into the floor
     high_frequency_share the share of a token sequence's temporal power at periods under 4 tokens
                          (16 frames): a running stride is about 11 frames, so its tokens alternate
     resampled_tokens     every token of the true sequence sampled again by the diffusion head, given
@@ -15,6 +15,8 @@ functions take the question apart, one suspect at a time (`scripts/skating.py` r
     noised_tokens        the true tokens with Gaussian noise of a known size: the decoder's tolerance
     neighbour_ridge      a linear map from a token's two neighbours to the token, fitted on training
                          clips: how much the neighbours say, the yardstick for the generator's error
+    neighbour_use        every other token predicted back with its true neighbours shown, with
+                         another clip's tokens shown, with nothing shown, and by the ridge map
     attention_locality   the share of each attention head's weight that a masked position puts on
                          itself and its two neighbours, beside what uniform attention would put there
 
@@ -28,8 +30,9 @@ import numpy as np
 import torch
 
 from .guidance import Guidance
-from .metrics import foot_skating_ratio
+from .metrics import FOOT_JOINTS, foot_skating_ratio
 from .sampling import features_to_motion, reference_token
+from .skeleton import FPS
 from .tokens import TokenClip
 from .vista import VISTA
 
@@ -37,7 +40,7 @@ RUNNING_CODES = ("FR", "BR", "SR")     # forward, backward and sideways running:
 HIGH_FREQUENCY = 0.25                  # cycles a token: periods under 4 tokens (16 frames)
 
 
-def root_speed(joints: np.ndarray, fps: int = 20) -> float:
+def root_speed(joints: np.ndarray, fps: int = FPS) -> float:
     """Mean horizontal root speed (m/s) of a (T, 22, 3) motion."""
     return float(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * fps)
 
@@ -56,7 +59,7 @@ def by_content_code(generated: list[np.ndarray], truths: list[np.ndarray], codes
 
 def floor_offset(generated: list[np.ndarray], offsets_m=(-0.01, 0.01, 0.02)) -> dict:
     """{offset in cm: skating} with every joint moved up by the offset, and the median lowest foot height (cm)."""
-    lowest = np.median([j[:, (10, 11), 1].min() for j in generated])
+    lowest = np.median([j[:, FOOT_JOINTS, 1].min() for j in generated])
     shifted = {f"{100 * offset:+.0f}": float(np.mean([foot_skating_ratio(j + np.array([0.0, offset, 0.0])) for j in generated]))
                for offset in offsets_m}
     return {"median_lowest_foot_cm": float(100 * lowest), "skating_lifted_by_cm": shifted}
