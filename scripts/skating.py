@@ -29,7 +29,7 @@ from minivista.reproduce import data_and_settings, process_text_encoder
 from minivista.sampling import features_to_motion, generate_features
 from minivista.skating import (RUNNING_CODES, attention_locality, by_content_code, decoded_skating, every_other, floor_offset,
                                high_frequency_share, neighbour_ridge, neighbour_use, noised_tokens, reference_tokens,
-                               resampled_tokens, ridge_fill, running_split, true_tokens)
+                               resampled_tokens, ridge_fill, rms_error, running_split, true_tokens)
 from minivista.metrics import foot_skating_ratio
 
 PAPER = Guidance("2way", 4.5)
@@ -91,15 +91,14 @@ def main() -> None:
     resampled = resampled_tokens(model, tokens, valid, text, style, PAPER, generator)
     results["decoded"]["every token resampled, true neighbours"] = running_split(
         decoded_skating(model, resampled, lengths, data.normalizer), codes)
-    error = (resampled - tokens).norm(dim=-1)[valid] / np.sqrt(tokens.shape[-1])   # RMS a channel
-    results["resampled_rms_error"] = float(error.pow(2).mean().sqrt())
+    results["resampled_rms_error"] = rms_error(resampled, tokens, valid)
     for sigma in (0.2, 0.4, 0.8):
         noised = noised_tokens(tokens, valid, sigma, generator)
         results["decoded"][f"true tokens + noise sigma {sigma}"] = running_split(
             decoded_skating(model, noised, lengths, data.normalizer), codes)
     train_clips = data.style["train"]
     train_lengths = [min(len(c.motion) // 4, model.config.max_tokens) for c in train_clips]
-    train_tokens, train_valid = true_tokens(model, train_clips, train_lengths)
+    train_tokens, _ = true_tokens(model, train_clips, train_lengths)
     ridge = neighbour_ridge([train_tokens[b, :n].numpy() for b, n in enumerate(train_lengths)])
     results["neighbour_use_rms"] = neighbour_use(model, tokens, valid, text, style, PAPER, generator, ridge)
     print("every other token predicted back, RMS a channel:", json.dumps(results["neighbour_use_rms"]), flush=True)
