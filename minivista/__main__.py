@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -137,17 +137,19 @@ def train_dualae_command(scale_name: str | None, seed: int, device: str, out: Pa
 
 
 def train_command(scale_name: str | None, seed: int, device: str, out: Path | None, variant: str | None = None,
-                  micro_batches: int = 1) -> dict:
+                  micro_batches: int = 1, attention_bias: str = "none") -> dict:
     from . import pipeline
     from .data_parallel import finish, from_environment
 
     scale = get_scale(scale_name, seed)
+    config = pipeline.stage2_config(scale)
+    config = replace(config, vista=replace(config.vista, attention_bias=attention_bias))
     processes, device = from_environment(device, micro_batches)   # torchrun's processes, or this one alone
     progress = processes.is_main
     stage1 = None
     if variant:
         stage1 = pipeline.variant_dualae_run(scale, variant, device, progress, processes=processes)[0].checkpoint
-    trainer, data, report = pipeline.vista(scale, out=out, device=device, progress=progress, stage1_checkpoint=stage1,
+    trainer, data, report = pipeline.vista(scale, config, out=out, device=device, progress=progress, stage1_checkpoint=stage1,
                                            processes=processes)
     last = trainer.history[-1] if trainer.history else {}
     result = {"checkpoint": str(trainer.checkpoint), "steps": trainer.step, "train_seconds": round(trainer.seconds, 1),
@@ -349,6 +351,8 @@ def main(argv=None) -> None:
     train.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     train.add_argument("--out", type=Path, default=None, help="run folder (default: the scale's artifacts/runs/)")
     add_variant_flags(train, "; Stage 2 then trains on its tokens")
+    train.add_argument("--attention-bias", choices=["none", "alibi"], default="none",
+                       help="alibi: a distance penalty on the transformer's attention (docs/content_style.md 12)")
     for command in (commands.choices["train-dualae"], train):
         command.add_argument("--micro-batches", type=positive_int, default=1,
                              help="parts each process computes in turn before an update (gradient accumulation: the "
@@ -415,7 +419,8 @@ def main(argv=None) -> None:
     elif args.command == "train-dualae":
         train_dualae_command(args.scale, args.seed, args.device, args.out, chosen_variant(args), args.micro_batches)
     elif args.command == "train":
-        train_command(args.scale, args.seed, args.device, args.out, chosen_variant(args), args.micro_batches)
+        train_command(args.scale, args.seed, args.device, args.out, chosen_variant(args), args.micro_batches,
+                      args.attention_bias)
     elif args.command == "sample":
         sample_command(args)
     elif args.command == "evaluate":

@@ -39,6 +39,11 @@ class MARConfig:
     condition_dim: int = 384           # the text embedding (MiniLM 384, CLIP 512)
     style_dim: int = 0                 # > 0 only for early fusion: the style token also enters adaLN
     max_tokens: int = 64               # longest sequence (positions are sinusoidal, so only a check)
+    attention_bias: str = "none"       # "none", or "alibi": each head's scores less slope · |i - j| (locality)
+
+    def __post_init__(self):
+        if self.attention_bias not in ("none", "alibi"):
+            raise ValueError(f"attention_bias must be 'none' or 'alibi', got {self.attention_bias!r}")
 
 
 def sinusoidal_positions(length: int, width: int, device=None) -> torch.Tensor:
@@ -48,6 +53,18 @@ def sinusoidal_positions(length: int, width: int, device=None) -> torch.Tensor:
     table[:, 0::2] = torch.sin(position * rates)
     table[:, 1::2] = torch.cos(position * rates)
     return table                                                             # (L, W)
+
+
+def alibi_bias(length: int, heads: int, device=None) -> torch.Tensor:
+    """(heads, L, L) of -m_h · |i - j|, with ALiBi's slopes m_h = 2^(-8 h / heads), h = 1..heads (Press
+    et al., 2022), made symmetric for bidirectional attention. With 4 heads the slopes are 1/4 ... 1/256:
+    one head reads mostly its neighbours, one nearly the whole clip. Why (docs/content_style.md §12):
+    without it the trained transformer's attention is near uniform and a hidden token's visible
+    neighbours, which fix a stride's phase, are read little."""
+    slopes = 2.0 ** (-8.0 * torch.arange(1, heads + 1, device=device, dtype=torch.float32) / heads)
+    position = torch.arange(length, device=device, dtype=torch.float32)
+    distance = (position[:, None] - position[None]).abs()                    # (L, L)
+    return -slopes[:, None, None] * distance                                 # (heads, L, L)
 
 
 class AdaLNTransformerBlock(nn.Module):
@@ -64,15 +81,17 @@ class AdaLNTransformerBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(c.width, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, c.width))
         self.modulation = nn.Sequential(nn.SiLU(), zero_linear(c.width, 6 * c.width))
 
-    def forward(self, x, condition, attend, maps: list | None = None):     # (B, L, W), (B, W), (B, L) bool
-        """`maps`, where given, receives this block's attention weights (B, heads, L, L)."""
+    def forward(self, x, condition, attend, maps: list | None = None):     # (B, L, W), (B, W), (B, 1, 1, L) or (B, H, L, L)
+        """`attend`: the keys each query may read (bool), or an additive score bias with -inf at padding
+        (float). `maps`, where given, receives this block's attention weights (B, heads, L, L)."""
         shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.modulation(condition)[:, None].chunk(6, dim=-1)
         q, k, v = rearrange(self.qkv(modulate(self.norm_attention(x), shift_a, scale_a)),
                             "b l (three h d) -> three b h l d", three=3, h=self.heads)
-        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=attend[:, None, None, :])
-        if maps is not None:  # the same softmax(q k^T / sqrt(d)) that the fused kernel applies
+        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=attend)
+        if maps is not None:  # the same softmax(q k^T / sqrt(d) + bias) that the fused kernel applies
             scores = (q @ k.transpose(-1, -2)) / math.sqrt(q.shape[-1])
-            maps.append(scores.masked_fill(~attend[:, None, None, :], float("-inf")).softmax(dim=-1))
+            scores = scores.masked_fill(~attend, float("-inf")) if attend.dtype == torch.bool else scores + attend
+            maps.append(scores.softmax(dim=-1))
         x = x + gate_a * self.attention_out(rearrange(attended, "b h l d -> b l (h d)"))
         return x + gate_m * self.mlp(modulate(self.norm_mlp(x), shift_m, scale_m))
 
@@ -103,7 +122,10 @@ class MARTransformer(nn.Module):
                 raise ValueError("this transformer routes style early: pass a style token (zeros for null)")
             condition = condition + self.style_condition(style_token)
         x = self.input(tokens) + sinusoidal_positions(length, self.config.width, tokens.device)
-        attend = valid | ~valid.any(dim=1, keepdim=True)  # an all-padding row would attend to nothing: NaN
+        attend = (valid | ~valid.any(dim=1, keepdim=True))[:, None, None, :]  # (B, 1, 1, L); all padding: NaN
+        if self.config.attention_bias == "alibi":
+            bias = alibi_bias(length, self.config.heads, tokens.device)       # (H, L, L)
+            attend = bias[None].masked_fill(~attend, float("-inf"))          # (B, H, L, L)
         for block in self.blocks:
             x = block(x, condition, attend, maps)
         return self.norm(x)                                                  # (B, L, W)

@@ -38,6 +38,7 @@ class VISTAConfig:
     mar_width: int = 256               # transformer width = context width
     mar_depth: int = 2                 # transformer blocks
     mar_heads: int = 4                 # attention heads
+    attention_bias: str = "none"       # "alibi": a per-head distance penalty on attention (mar.alibi_bias)
     mlp_width: int = 384               # DiffMLP width
     content_blocks: int = 4            # DiffMLP blocks before the style blocks
     style_blocks: int = 2              # Dual-AdaLN blocks
@@ -55,7 +56,7 @@ class VISTAConfig:
     def mar_config(self) -> MARConfig:
         return MARConfig(token_dim=self.token_dim, width=self.mar_width, depth=self.mar_depth, heads=self.mar_heads,
                          condition_dim=self.text_dim, style_dim=self.style_dim if self.style_routing == "early" else 0,
-                         max_tokens=self.max_tokens)
+                         max_tokens=self.max_tokens, attention_bias=self.attention_bias)
 
     def diffmlp_config(self) -> DiffMLPConfig:
         return DiffMLPConfig(token_dim=self.token_dim, context_dim=self.mar_width, style_dim=self.style_dim,

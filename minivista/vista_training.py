@@ -88,8 +88,17 @@ STAGE2_PRESETS = {
 def run_name(config: Stage2Config, stage1_checkpoint: Path, name: str = "vista") -> str:
     """A run's folder name: `name` and 8 hex digits of its config (training seed and device aside)
     and of the Stage 1 checkpoint it reads, so that either changed trains afresh."""
-    described = [asdict(replace(config, train=replace(config.train, seed=0, device="cpu"))), str(stage1_checkpoint)]
-    return f"{name}-{cache_key(described, 8)}"
+    recorded = asdict(replace(config, train=replace(config.train, seed=0, device="cpu")))
+    return f"{name}-{cache_key([{**recorded, 'vista': described_vista(config.vista)}, str(stage1_checkpoint)], 8)}"
+
+
+def described_vista(config: VISTAConfig) -> dict:
+    """The model's config as a run records it (JSON types). The attention bias came after the first
+    runs; off (its default) it is left out, so those runs keep their names and resume."""
+    description = json.loads(json.dumps(asdict(config)))
+    if config.attention_bias == VISTAConfig.attention_bias:
+        del description["attention_bias"]
+    return description
 
 
 def style_classifier(data: TokenData, config: StyleClassifierConfig, folder: Path, seed: int = 0, device: str = "cpu"):
@@ -124,8 +133,8 @@ def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifie
                            style_dim=dualae.config.style_token_dim)
     torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std)
-    run_config = {"stage2": json.loads(json.dumps(asdict(replace(config, train=None)))),
-                  "vista": json.loads(json.dumps(asdict(vista_config))), "stage1_checkpoint": str(stage1_checkpoint),
+    run_config = {"stage2": {**json.loads(json.dumps(asdict(replace(config, train=None)))), "vista": described_vista(config.vista)},
+                  "vista": described_vista(vista_config), "stage1_checkpoint": str(stage1_checkpoint),
                   "dualae": json.loads(json.dumps(asdict(dualae.config)))}
     if trunk is not None:
         run_config["trunk"] = str(trunk)

@@ -40,21 +40,32 @@ KNOBS = {PAPER_KNOB: (PAPER, 18, 1.0),
          "2-way 1.0 (no guidance)": (Guidance("2way", 1.0), 18, 1.0)}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def arguments(description: str, **run) -> argparse.Namespace:
+    """--scale, --seed, --run (its argparse keywords `run`) and --out, parsed."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--scale", default="small")
     parser.add_argument("--seed", type=int, default=0, help="the world's seed (and the sampling seed)")
-    parser.add_argument("--run", type=Path, help="a Stage 2 run folder (default: the scale's default run)")
+    parser.add_argument("--run", type=Path, **run)
     parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def styled_setting(args: argparse.Namespace):
+    """(scale, tokens, the styled setting, its text encoder, its clips) as `reproduce` draws them."""
     scale = get_scale(args.scale, args.seed)
-    start = time.perf_counter()
     print(f"scale={scale.name} seed={scale.seed} threads={torch.get_num_threads()}", flush=True)
     data, settings = data_and_settings(scale, "VISTA", "cpu")
-    styled, text_encoder, config = settings["styled"], process_text_encoder(scale), pipeline.evaluation_config(scale)
-    clips = seeded_subset(data.style["test"], config.styled_count, scale.seed)   # the styled setting's own draw
+    styled = settings["styled"]
+    clips = seeded_subset(data.style["test"], pipeline.evaluation_config(scale).styled_count, scale.seed)   # the setting's own draw
     if [c.captions[0] for c in clips] != styled.texts:
         raise RuntimeError("the styled setting's prompts are not the seeded draw this script expects")
+    return scale, data, styled, process_text_encoder(scale), clips
+
+
+def main() -> None:
+    args = arguments(__doc__.split("\n\n")[0], help="a Stage 2 run folder (default: the scale's default run)")
+    start = time.perf_counter()
+    scale, data, styled, text_encoder, clips = styled_setting(args)
     codes = [c.meta["content_code"] for c in clips]
     model = pipeline.trained_vista(scale, args.run / "checkpoint.pt" if args.run else None)[0]   # tokens: its own DualAE
     truths = [features_to_motion(torch.from_numpy(m), data.normalizer) for m in styled.prompt_motions]

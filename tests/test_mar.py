@@ -1,11 +1,11 @@
-"""mar.py: the training mask, corruption, the unmasking schedule and sampler, padding."""
+"""mar.py: the training mask, corruption, the unmasking schedule and sampler, padding, the ALiBi bias."""
 
 import math
 
 import pytest
 import torch
 
-from minivista.mar import MARConfig, MARTransformer, corrupt, iterative_unmask, masked_after, training_mask
+from minivista.mar import MARConfig, MARTransformer, alibi_bias, corrupt, iterative_unmask, masked_after, training_mask
 
 
 def test_training_mask_ratio_and_at_least_one_token():
@@ -76,9 +76,10 @@ def test_the_trace_records_each_revealing_step_and_ends_at_the_result():
     assert [step["step"] for step in trace] == sorted({step["step"] for step in trace})
 
 
-def test_padding_does_not_change_the_valid_positions():
+@pytest.mark.parametrize("attention_bias", ["none", "alibi"])
+def test_padding_does_not_change_the_valid_positions(attention_bias):
     torch.manual_seed(0)
-    mar = MARTransformer(MARConfig(token_dim=6, width=16, depth=2, heads=2, condition_dim=5))
+    mar = MARTransformer(MARConfig(token_dim=6, width=16, depth=2, heads=2, condition_dim=5, attention_bias=attention_bias))
     for p in mar.parameters():
         torch.nn.init.normal_(p, std=0.3)
     tokens, text = torch.randn(1, 9, 6), torch.randn(1, 5)
@@ -88,3 +89,33 @@ def test_padding_does_not_change_the_valid_positions():
     assert torch.allclose(short, padded[:, :6], atol=1e-5)
     with pytest.raises(ValueError, match="text must be"):
         mar(tokens, torch.ones(1, 9, dtype=torch.bool), torch.randn(1, 4))
+
+
+def test_alibi_slopes_follow_the_paper_and_penalise_distance_symmetrically():
+    bias = alibi_bias(6, 4)                                                   # (H, L, L)
+    assert torch.allclose(-bias[:, 0, 1], torch.tensor([1 / 4, 1 / 16, 1 / 64, 1 / 256]))   # 2^(-8h/H)
+    assert torch.equal(bias, bias.transpose(1, 2)) and (torch.diagonal(bias, dim1=1, dim2=2) == 0).all()
+    assert torch.allclose(bias[:, 0, 5], 5 * bias[:, 0, 1])                   # linear in |i - j|
+
+
+@pytest.mark.parametrize("attention_bias", ["none", "alibi"])
+def test_with_equal_scores_the_alibi_bias_alone_decides_where_a_token_looks(attention_bias):
+    mar = MARTransformer(MARConfig(token_dim=6, width=16, depth=1, heads=2, condition_dim=5, attention_bias=attention_bias))
+    torch.nn.init.zeros_(mar.blocks[0].qkv.weight)                            # every score q.k is 0
+    maps = []
+    valid = torch.arange(8)[None] < 7                                          # the last key is padding
+    mar(torch.randn(1, 8, 6), valid, torch.randn(1, 5), maps=maps)
+    weights = maps[0][0]                                                       # (H, L, L)
+    assert (weights[..., 7] == 0).all()                                        # padding is never read
+    bias = alibi_bias(8, 2) if attention_bias == "alibi" else torch.zeros(2, 8, 8)
+    assert torch.allclose(weights[..., :7], bias[..., :7].softmax(dim=-1), atol=1e-6)
+    near, far = weights[:, 3, 2:5].sum(-1), weights[:, 3, [0, 6]].sum(-1)     # from position 3
+    if attention_bias == "alibi":
+        assert (near > 1.5 * far).all()                                        # neighbours first
+    else:
+        assert torch.allclose(near, 1.5 * far)                                 # 3 keys against 2: uniform
+
+
+def test_an_unknown_attention_bias_is_refused():
+    with pytest.raises(ValueError, match="attention_bias must be"):
+        MARConfig(attention_bias="rope")

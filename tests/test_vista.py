@@ -1,4 +1,4 @@
-"""vista.py: the whole model's shapes, what is frozen, the paper preset's size, the style routing."""
+"""vista.py: the whole model's shapes, what is frozen, the paper preset's size, the style routing, the attention bias."""
 
 import numpy as np
 import pytest
@@ -53,3 +53,26 @@ def test_style_routing_early_sends_style_through_the_transformer_only():
     assert len(early.diffmlp.net.blocks) == len(late.diffmlp.net.blocks)   # same depth either way
     with pytest.raises(ValueError, match="style_routing"):
         VISTAConfig(style_routing="middle")
+
+
+def test_the_alibi_bias_adds_no_parameters_and_reaches_the_transformer_through_a_checkpoint(tmp_path):
+    from minivista.training import TrainConfig, Trainer
+    from dataclasses import asdict
+
+    from minivista.vista_training import described_vista, load_vista
+    plain, alibi = tiny_vista(), tiny_vista(attention_bias="alibi")
+    assert alibi.mar.config.attention_bias == "alibi"
+    assert [p.shape for p in plain.parameters()] == [p.shape for p in alibi.parameters()]
+    batch = collate(clips(2), np.random.default_rng(0), "cpu")
+    style_token = alibi.style_token(batch["pooled_video"])
+    alibi.load_state_dict(plain.state_dict())                                # the same weights
+    plain_maps, alibi_maps = [], []
+    plain.context(batch["tokens"], batch["valid"], batch["text"], style_token, plain_maps)
+    alibi.context(batch["tokens"], batch["valid"], batch["text"], style_token, alibi_maps)
+    near = (torch.arange(batch["valid"].shape[1])[:, None] - torch.arange(batch["valid"].shape[1])).abs() <= 1
+    assert (alibi_maps[0] * near).sum(-1).mean() > (plain_maps[0] * near).sum(-1).mean()   # attention moves near
+    trainer = Trainer(alibi, TrainConfig(steps=1, ema_decay=None), tmp_path / "checkpoint.pt",
+                      run_config={"vista": described_vista(alibi.config), "dualae": asdict(alibi.dualae.config)})
+    trainer.save()
+    assert load_vista(tmp_path / "checkpoint.pt").mar.config.attention_bias == "alibi"
+    assert "attention_bias" not in described_vista(plain.config)              # off: recorded as the first runs were

@@ -1,4 +1,4 @@
-"""vista_training.py: a short Stage 2 run lowers the loss, and its snapshots keep the state at every interval."""
+"""vista_training.py: a short Stage 2 run lowers the loss, its snapshots keep the state at every interval, runs are named by config."""
 
 import numpy as np
 import torch
@@ -32,3 +32,14 @@ def test_snapshots_keep_the_state_at_every_interval(tmp_path):
     third, sixth = load_checkpoint(snapshot_path(tmp_path / "checkpoint.pt", 3)), load_checkpoint(tmp_path / "checkpoint.pt")
     assert third["step"] == 3 and sixth["step"] == 6
     assert any(not torch.equal(third["ema"][k], sixth["ema"][k]) for k in third["ema"])  # a copy of then, not of now
+
+
+def test_the_attention_bias_names_a_run_of_its_own_and_off_keeps_the_old_names():
+    from dataclasses import replace
+    from pathlib import Path
+
+    from minivista.vista_training import STAGE2_PRESETS, run_name
+    small, stage1 = STAGE2_PRESETS["small"], Path("runs/dualae/checkpoint.pt")
+    assert run_name(small, stage1) == "vista-06c9fbb9"                       # the name from before the field existed
+    alibi = replace(small, vista=replace(small.vista, attention_bias="alibi"))
+    assert run_name(alibi, stage1) != run_name(small, stage1)
