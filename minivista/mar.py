@@ -58,9 +58,9 @@ def sinusoidal_positions(length: int, width: int, device=None) -> torch.Tensor:
 def alibi_bias(length: int, heads: int, device=None) -> torch.Tensor:
     """(heads, L, L) of -m_h · |i - j|, with ALiBi's slopes m_h = 2^(-8 h / heads), h = 1..heads (Press
     et al., 2022), made symmetric for bidirectional attention. With 4 heads the slopes are 1/4 ... 1/256:
-    one head reads mostly its neighbours, one nearly the whole clip. Why (docs/content_style.md §12):
-    without it the trained transformer's attention is near uniform and a hidden token's visible
-    neighbours, which fix a stride's phase, are read little."""
+    the steepest head's weight halves every 2.8 tokens, the shallowest's every 180. Why an option
+    (docs/content_style.md §12): without it the trained attention is near uniform; with it the heads
+    look nearer, yet the generator reads its neighbours as little, so it stays off by default."""
     slopes = 2.0 ** (-8.0 * torch.arange(1, heads + 1, device=device, dtype=torch.float32) / heads)
     position = torch.arange(length, device=device, dtype=torch.float32)
     distance = (position[:, None] - position[None]).abs()                    # (L, L)
