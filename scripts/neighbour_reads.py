@@ -8,7 +8,9 @@ hides them), RMS error a channel of what could predict a hidden token: attention
 means of the visible tokens (weights exp(-m |i - j|), at ALiBi's slopes and steeper ones), linear
 maps fitted on the training clips of one neighbour, of the two neighbours' sum, and of both; then,
 for each run, the generator's own prediction (skating.neighbour_use) under 2-way guidance at s = 4.5,
-1 (no guidance) and 0 (the text-free branch alone). Writes every figure to --out (JSON).
+1 (no guidance) and 0 (the text-free branch alone), and what a linear read-out of the transformer's
+context vector at a hidden position recovers of that token and of its two (visible) neighbours,
+fitted on the training clips and tested on these. Writes every figure to --out (JSON).
 """
 
 from __future__ import annotations
@@ -49,6 +51,31 @@ def linear_map_error(make_input, train: list[np.ndarray], test: list[np.ndarray]
     return float(np.sqrt((errors ** 2).mean()))
 
 
+@torch.no_grad()
+def hidden_contexts(model, tokens: torch.Tensor, valid: torch.Tensor, text: torch.Tensor, show: bool):
+    """(N, W + 1) the context vector (and a constant) at every other position, with its neighbours shown
+    (or nothing shown), and {target name: (N, C)} that token and its two neighbours."""
+    hidden = every_other(valid)
+    context = model.context(model.with_mask_latent(tokens, hidden if show else valid), valid, text, None)   # (B, L, W)
+    clip, position = torch.nonzero(hidden, as_tuple=True)
+    features = torch.cat([context[clip, position], torch.ones(len(clip), 1)], dim=1).numpy()
+    return features, {name: tokens[clip, position + offset].numpy() for name, offset in (("x(i)", 0), ("x(i-1)", -1), ("x(i+1)", 1))}
+
+
+def context_read_out(model, train: tuple, test: tuple, penalty: float = 1.0) -> dict:
+    """RMS a channel of ridge read-outs from the context vector, each (tokens, valid, text) of the
+    training and test clips, with the neighbours shown and with nothing shown."""
+    out = {}
+    for show, shown in ((True, "true neighbours shown"), (False, "nothing shown")):
+        train_features, train_targets = hidden_contexts(model, *train, show)
+        test_features, test_targets = hidden_contexts(model, *test, show)
+        gram = train_features.T @ train_features + penalty * np.eye(train_features.shape[1])
+        for name, target in train_targets.items():
+            errors = test_features @ np.linalg.solve(gram, train_features.T @ target) - test_targets[name]
+            out[f"{name} from the context at i, {shown}"] = float(np.sqrt((errors ** 2).mean()))
+    return out
+
+
 def main() -> None:
     args = arguments(__doc__.split("\n\n")[0], action="append", required=True, help="a Stage 2 run folder (repeat for more)")
     start = time.perf_counter()
@@ -60,7 +87,7 @@ def main() -> None:
         model = pipeline.trained_vista(scale, run / "checkpoint.pt")[0]
         tokens, valid = true_tokens(model, clips, lengths)
         train_lengths = [min(len(c.motion) // 4, model.config.max_tokens) for c in data.style["train"]]
-        train_tokens, _ = true_tokens(model, data.style["train"], train_lengths)
+        train_tokens, train_valid = true_tokens(model, data.style["train"], train_lengths)
         train = [train_tokens[b, :n].numpy() for b, n in enumerate(train_lengths)]
         if "what the neighbours tell" not in results:   # the tokens are the Stage 1's: the same for runs that share it
             hidden = every_other(valid)
@@ -76,6 +103,9 @@ def main() -> None:
         results["runs"][run.name] = {name: neighbour_use(model, tokens, valid, text, style, guidance,
                                                          torch.Generator().manual_seed(scale.seed), ridge)
                                      for name, guidance in GUIDANCE.items()}
+        train_text = torch.stack([torch.from_numpy(c.text[0]) for c in data.style["train"]])   # each clip's first caption
+        results["runs"][run.name]["context read-out"] = context_read_out(
+            model, (train_tokens, train_valid, train_text), (tokens, valid, text))
         print(run.name, json.dumps(results["runs"][run.name], indent=1), flush=True)
     results["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_json(args.out, results)
