@@ -82,6 +82,7 @@ def main() -> None:
     scale, data, styled, text_encoder, clips = styled_setting(args)
     lengths = [f // 4 for f in styled.frames]
     text = text_encoder.encode(styled.texts)
+    train_text = torch.stack([torch.from_numpy(c.text[0]) for c in data.style["train"]])   # each clip's first caption
     results = {"seed": scale.seed, "prompts": len(clips), "runs": {}}
     for run in args.run:
         model = pipeline.trained_vista(scale, run / "checkpoint.pt")[0]
@@ -103,7 +104,6 @@ def main() -> None:
         results["runs"][run.name] = {name: neighbour_use(model, tokens, valid, text, style, guidance,
                                                          torch.Generator().manual_seed(scale.seed), ridge)
                                      for name, guidance in GUIDANCE.items()}
-        train_text = torch.stack([torch.from_numpy(c.text[0]) for c in data.style["train"]])   # each clip's first caption
         results["runs"][run.name]["context read-out"] = context_read_out(
             model, (train_tokens, train_valid, train_text), (tokens, valid, text))
         print(run.name, json.dumps(results["runs"][run.name], indent=1), flush=True)

@@ -51,7 +51,7 @@ def arguments(description: str, **run) -> argparse.Namespace:
 
 
 def styled_setting(args: argparse.Namespace):
-    """(scale, tokens, the styled setting, its text encoder, its clips) as `reproduce` draws them."""
+    """(scale, token data, the styled setting, its text encoder, its clips) as `reproduce` draws them."""
     scale = get_scale(args.scale, args.seed)
     print(f"scale={scale.name} seed={scale.seed} threads={torch.get_num_threads()}", flush=True)
     data, settings = data_and_settings(scale, "VISTA", "cpu")

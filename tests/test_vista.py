@@ -56,9 +56,9 @@ def test_style_routing_early_sends_style_through_the_transformer_only():
 
 
 def test_the_alibi_bias_adds_no_parameters_and_reaches_the_transformer_through_a_checkpoint(tmp_path):
-    from minivista.training import TrainConfig, Trainer
     from dataclasses import asdict
 
+    from minivista.training import TrainConfig, Trainer
     from minivista.vista_training import described_vista, load_vista
     plain, alibi = tiny_vista(), tiny_vista(attention_bias="alibi")
     assert alibi.mar.config.attention_bias == "alibi"
