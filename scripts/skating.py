@@ -40,13 +40,15 @@ KNOBS = {PAPER_KNOB: (PAPER, 18, 1.0),
          "2-way 1.0 (no guidance)": (Guidance("2way", 1.0), 18, 1.0)}
 
 
-def arguments(description: str, **run) -> argparse.Namespace:
-    """--scale, --seed, --run (its argparse keywords `run`) and --out, parsed."""
+def arguments(description: str, options: dict | None = None, **run) -> argparse.Namespace:
+    """--scale, --seed, --run (its argparse keywords `run`), --out and any further `options` ({flag: keywords}), parsed."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--scale", default="small")
     parser.add_argument("--seed", type=int, default=0, help="the world's seed (and the sampling seed)")
     parser.add_argument("--run", type=Path, **run)
     parser.add_argument("--out", type=Path, required=True)
+    for flag, keywords in (options or {}).items():
+        parser.add_argument(flag, **keywords)
     return parser.parse_args()
 
 
