@@ -121,37 +121,40 @@ def main() -> None:
     results = {"seed": scale.seed, "prompts": len(clips), "samples": SAMPLES, "runs": {}}
     for run in args.run:
         results["runs"][run.name] = {}
-        for step, path in kept_states(run):
+        for index, (step, path) in enumerate(kept_states(run)):
             model = pipeline.trained_vista(scale, path)[0]
-            tokens, valid = true_tokens(model, clips, lengths)
-            train = data.style["train"]
-            train_tokens, train_valid = true_tokens(model, train, [min(len(c.motion) // 4, model.config.max_tokens) for c in train])
-            train_text = torch.stack([torch.from_numpy(c.text[0]) for c in train])            # each clip's first caption
-            read = context_read_out(model, (train_tokens, train_valid, train_text), (tokens, valid, text))
+            if index == 0:  # the tokens are the run's Stage 1's (frozen): the same for every kept state
+                tokens, valid = true_tokens(model, clips, lengths)
+                sets = training_sets(data, model)
+            read = context_read_out(model, sets["style"], (tokens, valid, text))
             read.update(posterior_mean_error(model, tokens, valid, text, reference_tokens(model, styled.references), scale.seed))
             results["runs"][run.name][str(step)] = read
             print(run.name, step, json.dumps(read, indent=1), flush=True)
 
     if args.proxy_steps:
-        results["proxies"] = proxies(data, model, (tokens, valid, text), args.proxy_steps, scale.seed)
+        results["proxies"] = proxies(model.config, sets, (tokens, valid, text), args.proxy_steps, scale.seed)
         results["proxy_steps"], results["proxy_batch"] = args.proxy_steps, PROXY_BATCH
     results["seconds"] = round(time.perf_counter() - start, 1)
     atomic_write_json(args.out, results)
     print(f"wrote {args.out} in {results['seconds']:.0f} s")
 
 
-def proxies(data, model, test: tuple, steps: int, seed: int) -> dict:
-    """{label: train_proxy's curve} of every proxy, on the tokens of `model`'s Stage 1 (the last run's:
-    the runs here share it), read on the `test` (tokens, valid, text)."""
+def training_sets(data, model) -> dict:
+    """{"content", "style": (tokens, valid, each clip's first caption embedded)} of the training clips."""
     sets = {}
     for name in ("content", "style"):
         part = getattr(data, name)["train"]
         part_lengths = [min(len(c.motion) // 4, model.config.max_tokens) for c in part]
         sets[name] = (*true_tokens(model, part, part_lengths), torch.stack([torch.from_numpy(c.text[0]) for c in part]))
+    return sets
 
+
+def proxies(vista_config, sets: dict, test: tuple, steps: int, seed: int) -> dict:
+    """{label: train_proxy's curve} of every proxy, on the training `sets` of the last run's Stage 1
+    (the runs here share it), read on the `test` (tokens, valid, text)."""
     def read_out(proxy) -> float:
         return context_read_out(proxy, sets["style"], test)["x(i) from the context at i, true neighbours shown"]
-    return {label: train_proxy(model.config, head, sets, names, steps, read_out, seed) for label, (head, names) in PROXIES.items()}
+    return {label: train_proxy(vista_config, head, sets, names, steps, read_out, seed) for label, (head, names) in PROXIES.items()}
 
 
 if __name__ == "__main__":
