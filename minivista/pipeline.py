@@ -312,9 +312,11 @@ def training_classifier(scale: Scale, data: TokenData, config: Stage2Config | No
 
 def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | None = None, device: str = "cpu",
           progress: bool = False, stage1_checkpoint: Path | None = None, data: TokenData | None = None,
-          snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None, processes: Processes = SINGLE):
+          snapshot_every: int = 0, until: int | None = None, trunk: Path | None = None, processes: Processes = SINGLE,
+          seed: int | None = None):
     """Stage 2 trained (or resumed, or loaded when finished): (trainer, tokens, report). The folder is
-    the config's run folder unless `out` is given; the other arguments are vista_training.train_vista's.
+    the config's run folder unless `out` is given; the other arguments are vista_training.train_vista's,
+    its training `seed` the scale's unless given (the folder's name does not record it: give `out` too).
     Under torchrun (`processes`), rank 0 builds the tokens and the training classifier first."""
     config = config or stage2_config(scale)
     stage1_checkpoint = Path(stage1_checkpoint or dualae_run_dir(scale) / "checkpoint.pt")
@@ -323,7 +325,8 @@ def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | No
         data = data or tokens(scale, dualae_model, clip_features, text_encoder(scale, config))
         classifier, classifier_accuracy = training_classifier(scale, data, config, device)
     out = Path(out) if out else vista_run_dir(scale, config=config, stage1=stage1_checkpoint)
-    trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint, scale.seed, device, progress,
+    trainer, report = train_vista(config, dualae_model, data, classifier, out, stage1_checkpoint,
+                                  scale.seed if seed is None else seed, device, progress,
                                   snapshot_every, until, trunk, processes)
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
 

@@ -92,11 +92,22 @@ class EMA:
             averaged.copy_(current)
 
 
+def learning_rate_factor(step: int, steps: int, restart_at: int | None = None) -> float:
+    """The learning rate at `step` over the peak: a cosine from 1 down to 0.1 at `steps`. From
+    `restart_at` on (where given) a new cosine from 1 over the steps left, a warm restart
+    (Loshchilov & Hutter 2017, SGDR): the steps before it keep the schedule of a run without one."""
+    start = restart_at if restart_at is not None and step >= restart_at else 0
+    progress = min((step - start) / max(steps - start, 1), 1.0)
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * progress))
+
+
 class Trainer:
     def __init__(self, model: nn.Module, config: TrainConfig, checkpoint: str | Path | None = None,
                  run_config: dict | None = None, extra_modules: dict | None = None, extra_optimizers: dict | None = None,
-                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes = SINGLE):
+                 parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes = SINGLE,
+                 restart_at: int | None = None):
         self.config = config
+        self.restart_at = restart_at   # the step where the cosine decay begins again from the peak (None: never)
         self.processes = processes     # who trains together (data_parallel.SINGLE: this process alone) and how the batch splits
         self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
         self.keep_states_at = tuple(keep_states_at)  # steps whose whole state is kept (`kept_state_path`): runs start from it
@@ -109,7 +120,7 @@ class Trainer:
         trainable = [p for p in (parameters if parameters is not None else model.parameters()) if p.requires_grad]
         self.optimizer = torch.optim.AdamW(trainable, lr=config.lr, betas=config.betas, weight_decay=config.weight_decay)
         self.schedule = torch.optim.lr_scheduler.LambdaLR(
-            self.optimizer, lambda step: 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(step / max(config.steps, 1), 1.0))))
+            self.optimizer, lambda step: learning_rate_factor(step, config.steps, restart_at))
         self.ema = EMA(self.model, config.ema_decay) if config.ema_decay else None
         self.checkpoint = Path(checkpoint) if checkpoint else None
         self.run_config = {"train": asdict(config), "precision": self.precision, **(run_config or {})}

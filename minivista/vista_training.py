@@ -49,6 +49,8 @@ class Stage2Config:
     style_feature_weight: float = 0.1  # style-feature MSE in pass 2
     content_text_drop: float = 0.0     # pass 1 null text: the paper gives it none, so ε(0, 0) is the style set's
     content_first_steps: int = 0       # of train.steps, the first ones run pass 1 alone (a third of a step's cost)
+    mixed_lr_restart: bool = False     # the mixed steps begin the cosine decay again from the peak rate: they alone
+                                       # teach a styled clip's neighbours (docs/content_style.md §14)
     style_reference: str = "own"       # pass 2's style token from the clip's "own" video (the paper) or from "other"
                                        # clips of its style, so that the token cannot tell the denoiser the clip's action
     drop_both: float = 0.05            # pass 2 CFG dropout (docs/background.md §4)
@@ -59,6 +61,9 @@ class Stage2Config:
     def __post_init__(self):
         if self.style_reference not in ("own", "other"):
             raise ValueError(f"style_reference must be 'own' or 'other', got {self.style_reference!r}")
+        if self.mixed_lr_restart and not self.content_first_steps:
+            raise ValueError("mixed_lr_restart restarts the learning rate where the content-first steps end: "
+                             "set content_first_steps too")
 
 
 # The small and ci presets add one thing to the paper's recipe, which docs/content_style.md
@@ -88,8 +93,17 @@ STAGE2_PRESETS = {
 def run_name(config: Stage2Config, stage1_checkpoint: Path, name: str = "vista") -> str:
     """A run's folder name: `name` and 8 hex digits of its config (training seed and device aside)
     and of the Stage 1 checkpoint it reads, so that either changed trains afresh."""
-    recorded = asdict(replace(config, train=replace(config.train, seed=0, device="cpu")))
+    recorded = described_stage2(replace(config, train=replace(config.train, seed=0, device="cpu")))
     return f"{name}-{cache_key([{**recorded, 'vista': described_vista(config.vista)}, str(stage1_checkpoint)], 8)}"
+
+
+def described_stage2(config: Stage2Config) -> dict:
+    """The training recipe as a run records it (JSON types). The learning rate's restart came after the
+    first runs; off (its default) it is left out, so those runs keep their names and resume."""
+    description = json.loads(json.dumps(asdict(config)))
+    if not config.mixed_lr_restart:
+        del description["mixed_lr_restart"]
+    return description
 
 
 def described_vista(config: VISTAConfig) -> dict:
@@ -133,13 +147,14 @@ def train_vista(config: Stage2Config, dualae: DualAE, data: TokenData, classifie
                            style_dim=dualae.config.style_token_dim)
     torch.manual_seed(config.train.seed)  # the initial weights too: each process's generator starts from a seed of its own
     model = VISTA(vista_config, dualae, data.latent_mean, data.latent_std)
-    run_config = {"stage2": {**json.loads(json.dumps(asdict(replace(config, train=None)))), "vista": described_vista(config.vista)},
+    run_config = {"stage2": {**described_stage2(replace(config, train=None)), "vista": described_vista(config.vista)},
                   "vista": described_vista(vista_config), "stage1_checkpoint": str(stage1_checkpoint),
                   "dualae": json.loads(json.dumps(asdict(dualae.config)))}
     if trunk is not None:
         run_config["trunk"] = str(trunk)
     trainer = Trainer(model, config.train, Path(out) / "checkpoint.pt", run_config=run_config, snapshot_every=snapshot_every,
-                      keep_states_at=(config.content_first_steps,) if config.content_first_steps else (), processes=processes)
+                      keep_states_at=(config.content_first_steps,) if config.content_first_steps else (), processes=processes,
+                      restart_at=config.content_first_steps if config.mixed_lr_restart else None)
     if trunk is not None and trainer.step == 0:
         state = load_checkpoint(trunk)
         if state["step"] != config.content_first_steps:

@@ -305,6 +305,9 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
         assert other.step == 4 and len(other.history) == 4
         weights = other.model.state_dict()
         assert all(torch.allclose(tensor, weights[name], atol=1e-6) for name, tensor in straight.model.state_dict().items())
+    reseeded = pipeline.vista(scale, config, out=tmp_path / "reseeded", trunk=trunk_path(tmp_path / "stopped", config), seed=1)[0]
+    assert reseeded.step == 4 and any(not torch.equal(tensor, reseeded.model.state_dict()[name])  # the mixed steps' own draws
+                                      for name, tensor in straight.model.state_dict().items())
     shorter = replace(config, train=replace(config.train, steps=3))  # another schedule: continues, on its own learning rate
     assert pipeline.vista(scale, shorter, out=tmp_path / "shorter", trunk=trunk_path(tmp_path / "stopped", config))[0].step == 3
     with pytest.raises(ValueError, match="content_first_steps"):

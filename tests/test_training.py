@@ -5,7 +5,7 @@ import torch
 from helpers import STAGE1_CONFIG, stage1_batch
 
 from minivista.dualae import Discriminator, DualAE, dualae_losses
-from minivista.training import TrainConfig, Trainer, load_checkpoint
+from minivista.training import TrainConfig, Trainer, learning_rate_factor, load_checkpoint
 
 
 def _tiny_trainer(tmp_path, steps, seed=0):
@@ -45,6 +45,21 @@ def test_frozen_parameters_stay_and_resume_continues_exactly(tmp_path):
     for a, b in zip(straight_model.parameters(), resumed_model.parameters()):
         assert torch.allclose(a, b, atol=1e-6)
     assert load_checkpoint(tmp_path / "b" / "ckpt.pt")["run_config"]["name"] == "tiny"
+
+
+def test_the_warm_restart_begins_the_cosine_again_and_leaves_the_steps_before_it_alone(tmp_path):
+    steps, restart = 2500, 1500
+    assert learning_rate_factor(0, steps) == 1.0 and learning_rate_factor(steps, steps) == pytest.approx(0.1)
+    assert all(learning_rate_factor(s, steps, restart) == learning_rate_factor(s, steps) for s in range(0, restart, 50))
+    assert learning_rate_factor(restart - 1, steps, restart) < 0.42 < learning_rate_factor(restart, steps, restart) == 1.0
+    assert learning_rate_factor(2000, steps, restart) == pytest.approx(0.55)      # halfway down its own cosine
+    assert learning_rate_factor(steps, steps, restart) == pytest.approx(0.1)
+    model, plain = _tiny_trainer(tmp_path / "plain", 6)
+    restarted = Trainer(model, plain.config, tmp_path / "restarted" / "ckpt.pt", restart_at=3)
+    for trainer in (plain, restarted):
+        trainer.fit(_step(model), until=4)
+    assert plain.optimizer.param_groups[0]["lr"] == pytest.approx(plain.config.lr * learning_rate_factor(4, 6))
+    assert restarted.optimizer.param_groups[0]["lr"] == pytest.approx(plain.config.lr * 0.775)  # a third down anew
 
 
 def test_resume_refuses_another_runs_checkpoint(tmp_path):

@@ -1,4 +1,5 @@
-"""vista_training.py: a short Stage 2 run lowers the loss, its snapshots keep the state at every interval, runs are named by config."""
+"""vista_training.py: a short Stage 2 run lowers the loss, its snapshots keep the state at every interval, runs are named by config,
+the mixed steps' learning-rate restart."""
 
 import numpy as np
 import torch
@@ -43,3 +44,17 @@ def test_the_attention_bias_names_a_run_of_its_own_and_off_keeps_the_old_names()
     assert run_name(small, stage1) == "vista-06c9fbb9"                       # the name from before the field existed
     alibi = replace(small, vista=replace(small.vista, attention_bias="alibi"))
     assert run_name(alibi, stage1) != run_name(small, stage1)
+
+
+def test_the_mixed_steps_learning_rate_restart_names_a_run_of_its_own_and_needs_content_first_steps():
+    from dataclasses import replace
+    from pathlib import Path
+
+    import pytest
+
+    from minivista.vista_training import STAGE2_PRESETS, run_name
+    small, stage1 = STAGE2_PRESETS["small"], Path("runs/dualae/checkpoint.pt")
+    restarted = replace(small, mixed_lr_restart=True)
+    assert run_name(small, stage1) == "vista-06c9fbb9" != run_name(restarted, stage1)   # off: the old name
+    with pytest.raises(ValueError, match="content_first_steps"):
+        replace(small, mixed_lr_restart=True, content_first_steps=0)
