@@ -107,7 +107,6 @@ class Trainer:
                  parameters=None, snapshot_every: int = 0, keep_states_at: tuple = (), processes: Processes = SINGLE,
                  restart_at: int | None = None):
         self.config = config
-        self.restart_at = restart_at   # the step where the cosine decay begins again from the peak (None: never)
         self.processes = processes     # who trains together (data_parallel.SINGLE: this process alone) and how the batch splits
         self.snapshot_every = snapshot_every  # steps between kept copies of the weights (0: none), for learning curves
         self.keep_states_at = tuple(keep_states_at)  # steps whose whole state is kept (`kept_state_path`): runs start from it
