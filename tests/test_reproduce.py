@@ -291,6 +291,7 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
 
     from minivista.config import get_scale
     from minivista import pipeline
+    from minivista.training import learning_rate_factor
     from minivista.vista_training import STAGE2_PRESETS, trunk_path
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
@@ -308,6 +309,10 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
     reseeded = pipeline.vista(scale, config, out=tmp_path / "reseeded", trunk=trunk_path(tmp_path / "stopped", config), seed=1)[0]
     assert reseeded.step == 4 and any(not torch.equal(tensor, reseeded.model.state_dict()[name])  # the mixed steps' own draws
                                       for name, tensor in straight.model.state_dict().items())
+    restarted = pipeline.vista(scale, replace(config, mixed_lr_restart=True), out=tmp_path / "restarted",
+                               trunk=trunk_path(tmp_path / "stopped", config), until=3)[0]
+    assert restarted.optimizer.param_groups[0]["lr"] == pytest.approx(config.train.lr * learning_rate_factor(3, 4, 2))
+    assert learning_rate_factor(3, 4, 2) > 2 * learning_rate_factor(3, 4)     # the mixed steps' rate begins again
     shorter = replace(config, train=replace(config.train, steps=3))  # another schedule: continues, on its own learning rate
     assert pipeline.vista(scale, shorter, out=tmp_path / "shorter", trunk=trunk_path(tmp_path / "stopped", config))[0].step == 3
     with pytest.raises(ValueError, match="content_first_steps"):

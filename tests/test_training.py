@@ -54,10 +54,11 @@ def test_the_warm_restart_begins_the_cosine_again_and_leaves_the_steps_before_it
     assert learning_rate_factor(restart - 1, steps, restart) < 0.42 < learning_rate_factor(restart, steps, restart) == 1.0
     assert learning_rate_factor(2000, steps, restart) == pytest.approx(0.55)      # halfway down its own cosine
     assert learning_rate_factor(steps, steps, restart) == pytest.approx(0.1)
-    model, plain = _tiny_trainer(tmp_path / "plain", 6)
-    restarted = Trainer(model, plain.config, tmp_path / "restarted" / "ckpt.pt", restart_at=3)
-    for trainer in (plain, restarted):
-        trainer.fit(_step(model), until=4)
+    plain_model, plain = _tiny_trainer(tmp_path / "plain", 6)
+    restarted_model = _tiny_trainer(tmp_path / "unused", 6)[0]                  # its own copy of the same weights
+    restarted = Trainer(restarted_model, plain.config, tmp_path / "restarted" / "ckpt.pt", restart_at=3)
+    plain.fit(_step(plain_model), until=4)
+    restarted.fit(_step(restarted_model), until=4)
     assert plain.optimizer.param_groups[0]["lr"] == pytest.approx(plain.config.lr * learning_rate_factor(4, 6))
     assert restarted.optimizer.param_groups[0]["lr"] == pytest.approx(plain.config.lr * 0.775)  # a third down anew
 
