@@ -20,7 +20,9 @@ at most double or remove the content's scale, never flip its sign.
 A clip's tokens share one style token, so a caller may pass the B distinct tokens (B, S) with
 `style_index` (N,), each row's token: the style modulations are then computed once per token and
 gathered, instead of once per row (during training a clip has about 100 rows: its masked tokens,
-each drawn 4 times).
+each drawn 4 times). The style terms do not depend on the diffusion step either, so each block
+splits them off (`style_terms`) from the step's own work (`modulated`): a sampler computes them once
+for all its steps (diffmlp.py).
 
 The weight schedule: w = linspace(0, 1, n_blocks) over the whole stack of blocks, content blocks
 first. Only the style blocks read their w, so style enters late and grows with depth; the final
@@ -74,8 +76,14 @@ class ContentBlock(nn.Module):
     def residual(self, x, shift, scale, gate):
         return x + gate * self.mlp(modulate(self.norm(x), shift, scale))
 
-    def forward(self, x, condition, style_token=None, style_index=None):  # (N, W), (N, W)
+    def style_terms(self, style_token=None, style_index=None):
+        return None                                                       # a content block reads no style
+
+    def modulated(self, x, condition, style_terms=None):                  # (N, W), (N, W)
         return self.residual(x, *self.content_modulation(condition))
+
+    def forward(self, x, condition, style_token=None, style_index=None):
+        return self.modulated(x, condition, self.style_terms(style_token, style_index))
 
 
 class DualAdaLNBlock(ContentBlock):
@@ -86,9 +94,12 @@ class DualAdaLNBlock(ContentBlock):
         self.weight = weight
         self.style_modulation = zero_linear(style_dim, 3 * width)
 
-    def forward(self, x, condition, style_token, style_index=None):       # (N, W), (N, W), (N or B, S), (N,)
+    def style_terms(self, style_token, style_index=None):                # (N or B, S), (N,) -> 3 x (N, W)
+        return per_row(self.style_modulation(style_token), style_index).chunk(3, dim=-1)
+
+    def modulated(self, x, condition, style_terms):                       # (N, W), (N, W), 3 x (N, W)
         shift, scale, gate = self.content_modulation(condition)
-        shift_s, scale_s, gate_s = per_row(self.style_modulation(style_token), style_index).chunk(3, dim=-1)
+        shift_s, scale_s, gate_s = style_terms
         w = self.weight
         return self.residual(x, shift + w * shift_s, scale * 2 * torch.sigmoid(w * scale_s), gate + w * gate_s)
 
@@ -103,9 +114,17 @@ class FinalLayer(nn.Module):
         self.style_modulation = zero_linear(style_dim, 2 * width) if style_dim else None
         self.linear = zero_linear(width, out_features)
 
-    def forward(self, x, condition, style_token=None, style_index=None):
+    def style_terms(self, style_token=None, style_index=None):           # -> 2 x (N, W), or None without style
+        if self.style_modulation is None:
+            return None
+        return per_row(self.style_modulation(style_token), style_index).chunk(2, dim=-1)
+
+    def modulated(self, x, condition, style_terms=None):
         shift, scale = self.modulation(condition).chunk(2, dim=-1)
-        if self.style_modulation is not None:
-            shift_s, scale_s = per_row(self.style_modulation(style_token), style_index).chunk(2, dim=-1)
+        if style_terms is not None:
+            shift_s, scale_s = style_terms
             shift, scale = shift + shift_s, scale * 2 * torch.sigmoid(scale_s)
         return self.linear(modulate(self.norm(x), shift, scale))
+
+    def forward(self, x, condition, style_token=None, style_index=None):
+        return self.modulated(x, condition, self.style_terms(style_token, style_index))

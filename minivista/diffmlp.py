@@ -72,13 +72,25 @@ class DiffMLPNet(nn.Module):
 
     def forward(self, x_t, t, context, style_token=None, style_index=None):  # (N, C), (N,), (N, Z), (N, S)
         """style_token (N, S) per row, or (B, S) distinct tokens with style_index (N,) (adaln.py)."""
+        return self.denoise(x_t, t, self.fixed_condition(context, style_token, style_index))
+
+    def fixed_condition(self, context, style_token=None, style_index=None) -> tuple:
+        """What no diffusion step changes: Linear(z) (N, W) and each layer's style terms (adaln.py).
+
+        A sampler computes it once for its 50 steps; the style terms are a quarter of the head's
+        multiply-adds at the small preset, so recomputing them every step would cost a quarter more."""
         if self.config.late_style and style_token is None:
             raise ValueError("this DiffMLP routes style late: pass a style token (zeros for the null style)")
+        style_terms = [layer.style_terms(style_token, style_index) for layer in (*self.blocks, self.final)]
+        return self.context_embedding(context), style_terms
+
+    def denoise(self, x_t, t, fixed: tuple):                                 # (N, C), (N,), fixed_condition's
+        context_term, style_terms = fixed
         h = self.input(x_t)                                                  # (N, W)
-        condition = self.time_embedding(t) + self.context_embedding(context)  # y (N, W)
-        for block in self.blocks:
-            h = block(h, condition, style_token, style_index)
-        return self.final(h, condition, style_token, style_index)            # (N, C)
+        condition = self.time_embedding(t) + context_term                   # y = t_emb + Linear(z) (N, W)
+        for block, terms in zip(self.blocks, style_terms):
+            h = block.modulated(h, condition, terms)
+        return self.final.modulated(h, condition, style_terms[-1])           # (N, C)
 
 
 class DiffMLP(nn.Module):
@@ -135,8 +147,7 @@ class DiffMLP(nn.Module):
         contexts maps each branch's (text on, style on) to the transformer's (N, Z) output under it
         (`Guidance.branches`); style_token (N, S) is the reference's, zeros standing for the null style.
         """
-        def epsilon_fn(x_t, t):
-            return guided_epsilon(self.net, guidance, x_t, t, contexts, style_token, batched)
+        epsilon_fn = guided_epsilon(self.net, guidance, contexts, style_token, batched)
         first = next(iter(contexts.values()))
         shape = (first.shape[0], self.config.token_dim)
         return self.sample_diffusion.sample(epsilon_fn, shape, temperature, generator, first.device, X0_CLIP)

@@ -19,6 +19,7 @@ one batched forward: a (branches · N) batch costs about one pass, not `branches
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import torch
 
@@ -80,8 +81,10 @@ def branch_weights(guidance: Guidance) -> dict:
     }[guidance.mode]
 
 
-def guided_epsilon(net, guidance: Guidance, x_t, t, contexts: dict, style_token, batched: bool = True):
-    """Guided ε̂ (N, C) at x_t (N, C), t (N,); contexts[branch] (N, Z); style_token (N, S) or None."""
+def guided_epsilon(net, guidance: Guidance, contexts: dict, style_token, batched: bool = True) -> Callable:
+    """ε̂(x_t (N, C), t (N,)) guided, for every step of one sampling chain: contexts[branch] (N, Z),
+    style_token (N, S) or None. Each branch's condition goes through `net.fixed_condition` once here,
+    not once a step (the diffusion step does not change it); `net.denoise` does each step's work."""
     branches = guidance.branches
     null_style = torch.zeros_like(style_token) if style_token is not None else None
 
@@ -89,9 +92,14 @@ def guided_epsilon(net, guidance: Guidance, x_t, t, contexts: dict, style_token,
         return style_token if branch[1] else null_style
     if batched:
         count = len(branches)
-        epsilon = net(x_t.repeat(count, 1), t.repeat(count), torch.cat([contexts[b] for b in branches]),
-                      torch.cat([style_for(b) for b in branches]) if style_token is not None else None)
-        per_branch = dict(zip(branches, epsilon.chunk(count)))
+        fixed = net.fixed_condition(torch.cat([contexts[b] for b in branches]),
+                                    torch.cat([style_for(b) for b in branches]) if style_token is not None else None)
+
+        def epsilon(x_t, t):
+            return combine(guidance, dict(zip(branches, net.denoise(x_t.repeat(count, 1), t.repeat(count), fixed).chunk(count))))
     else:
-        per_branch = {b: net(x_t, t, contexts[b], style_for(b)) for b in branches}
-    return combine(guidance, per_branch)
+        fixed_per_branch = {b: net.fixed_condition(contexts[b], style_for(b)) for b in branches}
+
+        def epsilon(x_t, t):
+            return combine(guidance, {b: net.denoise(x_t, t, fixed_per_branch[b]) for b in branches})
+    return epsilon

@@ -55,6 +55,26 @@ def test_batched_branches_equal_sequential_ones(mode):
     x, t = torch.randn(9, 6), torch.randint(0, 100, (9,))
     contexts = {b: torch.randn(9, 10) for b in guidance.branches}
     style = torch.randn(9, 5)
-    batched = guided_epsilon(mlp.net, guidance, x, t, contexts, style, batched=True)
-    sequential = guided_epsilon(mlp.net, guidance, x, t, contexts, style, batched=False)
+    batched = guided_epsilon(mlp.net, guidance, contexts, style, batched=True)(x, t)
+    sequential = guided_epsilon(mlp.net, guidance, contexts, style, batched=False)(x, t)
     assert torch.allclose(batched, sequential, atol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["2way", "3way"])
+def test_a_chains_fixed_condition_gives_every_step_what_the_whole_net_gives(mode):
+    """guided_epsilon computes each branch's context and style terms once for a chain; at any later
+    step (another t, another x_t) that must equal the whole net run on the step's own inputs."""
+    torch.manual_seed(0)
+    mlp = small_mlp()
+    for p in mlp.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    guidance = Guidance(mode, s_text=3.0, s_style=1.5)
+    contexts = {b: torch.randn(9, 10) for b in guidance.branches}
+    style = torch.randn(9, 5)
+    epsilon = guided_epsilon(mlp.net, guidance, contexts, style)
+    for step in range(3):
+        x, t = torch.randn(9, 6), torch.full((9,), 30 * step, dtype=torch.long)
+        whole = combine(guidance, {b: mlp.net(x, t, contexts[b], style if b[1] else torch.zeros_like(style))
+                                   for b in guidance.branches})
+        assert torch.allclose(epsilon(x, t), whole, atol=1e-5)
+    assert not torch.allclose(epsilon(x, t), epsilon(x, torch.full((9,), 90)), atol=1e-3)  # t still matters
