@@ -77,8 +77,8 @@ class DiffMLPNet(nn.Module):
     def fixed_condition(self, context, style_token=None, style_index=None) -> tuple:
         """What no diffusion step changes: Linear(z) (N, W) and each layer's style terms (adaln.py).
 
-        A sampler computes it once for its 50 steps; the style terms are a quarter of the head's
-        multiply-adds at the small preset, so recomputing them every step would cost a quarter more."""
+        A sampler computes it once for its 50 steps: at the small preset the two are a quarter of the
+        head's multiply-adds a step (docs/stages.md)."""
         if self.config.late_style and style_token is None:
             raise ValueError("this DiffMLP routes style late: pass a style token (zeros for the null style)")
         style_terms = [layer.style_terms(style_token, style_index) for layer in (*self.blocks, self.final)]
