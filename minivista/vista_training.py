@@ -97,22 +97,22 @@ def run_name(config: Stage2Config, stage1_checkpoint: Path, name: str = "vista")
     return f"{name}-{cache_key([{**recorded, 'vista': described_vista(config.vista)}, str(stage1_checkpoint)], 8)}"
 
 
-def described_stage2(config: Stage2Config) -> dict:
-    """The training recipe as a run records it (JSON types). The learning rate's restart came after the
-    first runs; off (its default) it is left out, so those runs keep their names and resume."""
+def described(config, later_fields: tuple[str, ...]) -> dict:
+    """A config as a run records it (JSON types). The `later_fields` came after the first runs; at
+    their defaults they are left out, so those runs keep their names and resume."""
     description = json.loads(json.dumps(asdict(config)))
-    if not config.mixed_lr_restart:
-        del description["mixed_lr_restart"]
+    for name in later_fields:
+        if getattr(config, name) == getattr(type(config), name):
+            del description[name]
     return description
+
+
+def described_stage2(config: Stage2Config) -> dict:
+    return described(config, ("mixed_lr_restart",))
 
 
 def described_vista(config: VISTAConfig) -> dict:
-    """The model's config as a run records it (JSON types). The attention bias came after the first
-    runs; off (its default) it is left out, so those runs keep their names and resume."""
-    description = json.loads(json.dumps(asdict(config)))
-    if config.attention_bias == VISTAConfig.attention_bias:
-        del description["attention_bias"]
-    return description
+    return described(config, ("attention_bias",))
 
 
 def style_classifier(data: TokenData, config: StyleClassifierConfig, folder: Path, seed: int = 0, device: str = "cpu"):
