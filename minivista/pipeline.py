@@ -295,6 +295,14 @@ def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> 
     return checkpoint
 
 
+def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps: int) -> Stage2Config:
+    """The scale's Stage 2 preset with `content_first_steps` of pass 1 alone, then `mixed_steps` of all
+    passes (what a cold start could teach with: scripts/lesson_stage2.py measures it)."""
+    preset = stage2_config(scale)
+    return replace(preset, content_first_steps=content_first_steps,
+                   train=replace(preset.train, steps=content_first_steps + mixed_steps))
+
+
 def text_encoder(scale: Scale, config: Stage2Config | None = None):
     return make_text_encoder((config or stage2_config(scale)).text_encoder)
 

@@ -89,3 +89,13 @@ def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one
     torch.save({"step": steps, "run_config": {"train": {"steps": steps}}}, full)
     assert pipeline.lesson_stage1_config(small) == (preset, "dualae")
     assert pipeline.lesson_stage1_config(ci) == (pipeline.stage1_config(ci), "dualae"), "the ci preset is short already"
+
+
+def test_a_shortened_stage2_changes_its_two_step_counts_only():
+    small = get_scale("small")
+    preset = pipeline.stage2_config(small)
+    config = pipeline.shortened_stage2_config(small, 600, 300)
+    assert (config.content_first_steps, config.train.steps) == (600, 900)
+    assert replace(config, content_first_steps=preset.content_first_steps,
+                   train=replace(config.train, steps=preset.train.steps)) == preset
+    assert pipeline.vista_run_dir(small, config=config) != pipeline.vista_run_dir(small), "a shortened run trains in its own folder"
