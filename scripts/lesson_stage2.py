@@ -26,6 +26,7 @@ from minivista.config import get_scale
 from minivista.evaluation_protocol import evaluate_model
 from minivista.guidance import Guidance
 from minivista.report import flat_evaluation
+from minivista.reproduce import prepared_data
 from minivista.vista_training import load_vista, trunk_path
 
 GUIDANCE = Guidance("2way", 4.5)
@@ -44,13 +45,13 @@ def trunks_scored(scale, shortened, shortened_stage1: Path) -> dict:
     state each kept at the end of its pass-1-only steps, before any style pass."""
     default = pipeline.stage2_config(scale)
     out = {}
-    for name, config, stage1 in (("shortened", shortened, shortened_stage1),
-                                 ("default", default, pipeline.dualae_run_dir(scale) / "checkpoint.pt")):
+    for name, config, stage1, how in (("shortened", shortened, shortened_stage1, "this script without --trunks"),
+                                      ("default", default, pipeline.dualae_run_dir(scale) / "checkpoint.pt",
+                                       f"python -m minivista train --scale {scale.name}")):
         trunk = trunk_path(pipeline.vista_run_dir(scale, config=config, stage1=stage1), config)
         if not trunk.exists():
-            raise FileNotFoundError(f"{trunk} is missing: train that run first (this script without --trunks)")
-        dualae, features = pipeline.dualae(scale, checkpoint=stage1)
-        data = pipeline.tokens(scale, dualae, features, pipeline.text_encoder(scale))
+            raise SystemExit(f"error: the {name} run's content trunk {trunk} is missing: train that run first ({how})")
+        data = prepared_data(scale, stage1, "cpu")                            # made once a Stage 1
         out[name] = {"trunk": str(trunk), "pass1_steps": config.content_first_steps, "of_steps": config.train.steps,
                      **scored(scale, load_vista(trunk), data, which=("base",))}
     return out
@@ -73,6 +74,9 @@ def main():
     report = {"scale": scale.name, "guidance": "2way 4.5", "stage2_steps": {"content_first": content_first, "mixed": mixed},
               "stage1": args.stage1, "date": time.strftime("%Y-%m-%d")}
     if args.stage1 == "short":
+        if scale.name not in pipeline.COLD_STAGE1_STEPS:
+            raise SystemExit(f"error: the {scale.name} scale has no shorter Stage 1 (pipeline.COLD_STAGE1_STEPS): "
+                             "use --stage1 full")
         stage1_config, name = pipeline.shortened_stage1_config(scale, pipeline.COLD_STAGE1_STEPS[scale.name])
         start = time.perf_counter()
         stage1, _ = pipeline.dualae_run(scale, stage1_config, name)
@@ -85,14 +89,16 @@ def main():
         report["trunks"] = trunks_scored(scale, config, stage1_checkpoint)
         return finish(report, args.out)
     start = time.perf_counter()
-    trainer, data, _ = pipeline.vista(scale, config, stage1_checkpoint=stage1_checkpoint)
+    data = prepared_data(scale, stage1_checkpoint, "cpu")
+    trainer, _, _ = pipeline.vista(scale, config, stage1_checkpoint=stage1_checkpoint, data=data)
     report.update(stage2_seconds_this_call=round(time.perf_counter() - start, 1), stage2_training_seconds=round(trainer.seconds, 1),
                   stage2_run=str(pipeline.vista_run_dir(scale, config=config, stage1=stage1_checkpoint)))
     start = time.perf_counter()
     report["lesson"] = scored(scale, trainer.inference_model, data)
     report["scoring_seconds"] = round(time.perf_counter() - start, 1)
     if not args.skip_default and pipeline.finished_state(pipeline.vista_run_dir(scale) / "checkpoint.pt", mmap=True):
-        default, default_data, _ = pipeline.vista(scale)
+        default_data = prepared_data(scale, pipeline.dualae_run_dir(scale) / "checkpoint.pt", "cpu")
+        default, _, _ = pipeline.vista(scale, data=default_data)
         report["default"] = scored(scale, default.inference_model, default_data)
     finish(report, args.out)
 
