@@ -1,7 +1,7 @@
 """Stage 2 training throughput: samples per second and achieved FLOP/s against this machine's matmul rate.
 
     python benchmarks/bench_train.py --scale small [--device cpu] [--steps 12] [--precision fp32] [--threads N] [--passes]
-                                     [--attention-bias alibi]
+                                     [--attention-bias alibi] [--vista FIELD=VALUE ...]
 
 FLOPs of a step (forward and backward, every matmul, convolution and attention) are counted by
 torch's FlopCounterMode on real batches of the scale; the fp32 matrix-multiply rate is measured in
@@ -13,6 +13,8 @@ also prints the median ms of a step with every pass and the cycle, without the c
 alone. The preset's whole Stage 2 run is projected from pass 1's median for its content-first
 steps and the mean step for the rest; budget (issue 17): 25 minutes at the small scale.
 `--attention-bias alibi` times the transformer with ALiBi's distance penalty (docs/content_style.md §12).
+`--vista mar_width=128 mlp_width=256` times a model with those VISTAConfig fields changed (integers), what a
+smaller model for a cold start would save a step (docs/course.md).
 Last line: train_samples_per_s=<x> flops_fraction=<x>
 """
 
@@ -53,13 +55,18 @@ def main():
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own choice)")
     parser.add_argument("--passes", action="store_true", help="also time a step of each pass mix (median ms)")
     parser.add_argument("--attention-bias", choices=("none", "alibi"), default="none")
+    parser.add_argument("--vista", nargs="*", default=[], metavar="FIELD=VALUE", help="integer VISTAConfig fields to change")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
+    try:
+        vista_fields = pipeline.vista_integer_fields(args.vista)
+    except ValueError as error:
+        raise SystemExit(f"error: --vista {error}")
     scale = get_scale(args.scale, 0)
     config = pipeline.stage2_config(scale)
-    config = replace(config, vista=replace(config.vista, attention_bias=args.attention_bias))
-    print(scale.describe(), f"attention_bias={args.attention_bias}")
+    config = replace(config, vista=replace(config.vista, attention_bias=args.attention_bias, **vista_fields))
+    print(scale.describe(), f"attention_bias={args.attention_bias}", " ".join(args.vista))
     dualae, features = pipeline.dualae(scale, args.device, progress=True)  # the world, renders and features first, if missing
     data = pipeline.tokens(scale, dualae, features, pipeline.text_encoder(scale, config))
     vista_config = replace(config.vista, text_dim=data.content["train"][0].text.shape[1])

@@ -23,7 +23,7 @@ made the artifact, so a changed config or weight builds afresh.
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict, replace
+from dataclasses import asdict, fields, replace
 import os
 from pathlib import Path
 
@@ -46,6 +46,7 @@ from .text import make_text_encoder
 from .tokens import TokenData, prepare_data
 from .training import load_checkpoint
 from .video_features import compute_features, feature_path, frozen_backbone, load_features
+from .vista import VISTAConfig
 from .vista_training import STAGE2_PRESETS, Stage2Config, load_vista, run_name as vista_run_name, style_classifier, train_vista
 
 # ---------------------------------------------------------------------------------------------
@@ -295,12 +296,29 @@ def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> 
     return checkpoint
 
 
-def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps: int) -> Stage2Config:
+def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps: int, lr: float | None = None,
+                            **vista_fields: int) -> Stage2Config:
     """The scale's Stage 2 preset with `content_first_steps` of pass 1 alone, then `mixed_steps` of all
-    passes (what a cold start could teach with: scripts/lesson_stage2.py measures it)."""
+    passes, at the peak learning rate `lr` (None: the preset's), its model's `vista_fields` changed
+    (for example mar_width=128). What a cold start could teach with: scripts/lesson_stage2.py
+    measures it, docs/course.md reads it."""
     preset = stage2_config(scale)
-    return replace(preset, content_first_steps=content_first_steps,
-                   train=replace(preset.train, steps=content_first_steps + mixed_steps))
+    return replace(preset, content_first_steps=content_first_steps, vista=replace(preset.vista, **vista_fields),
+                   train=replace(preset.train, steps=content_first_steps + mixed_steps, lr=lr or preset.train.lr))
+
+
+def vista_integer_fields(pairs: list[str]) -> dict[str, int]:
+    """FIELD=VALUE strings of a command line as integer VISTAConfig fields, refused with the known names.
+    The widths that Stage 1 and the text encoder fix (train_vista sets them) are not among them."""
+    fixed_elsewhere = {"token_dim", "text_dim", "pooled_dim", "style_dim"}
+    known = {f.name for f in fields(VISTAConfig) if f.type in (int, "int")} - fixed_elsewhere
+    changed = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if name not in known or not value.isdigit():
+            raise ValueError(f"expected FIELD=INTEGER with FIELD one of {sorted(known)}, got {pair!r}")
+        changed[name] = int(value)
+    return changed
 
 
 def text_encoder(scale: Scale, config: Stage2Config | None = None):

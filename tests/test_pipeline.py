@@ -91,7 +91,7 @@ def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one
     assert pipeline.lesson_stage1_config(ci) == (pipeline.stage1_config(ci), "dualae"), "the ci preset is short already"
 
 
-def test_a_shortened_stage2_changes_its_two_step_counts_only():
+def test_a_shortened_stage2_changes_its_step_counts_and_rate_only():
     small = get_scale("small")
     preset = pipeline.stage2_config(small)
     config = pipeline.shortened_stage2_config(small, 600, 300)
@@ -99,3 +99,17 @@ def test_a_shortened_stage2_changes_its_two_step_counts_only():
     assert replace(config, content_first_steps=preset.content_first_steps,
                    train=replace(config.train, steps=preset.train.steps)) == preset
     assert pipeline.vista_run_dir(small, config=config) != pipeline.vista_run_dir(small), "a shortened run trains in its own folder"
+    faster = pipeline.shortened_stage2_config(small, 600, 300, lr=1e-3)
+    assert faster.train.lr == 1e-3 and replace(faster, train=replace(faster.train, lr=preset.train.lr)) == config
+    assert pipeline.vista_run_dir(small, config=faster) != pipeline.vista_run_dir(small, config=config)
+    narrower = pipeline.shortened_stage2_config(small, 600, 300, mar_width=128)
+    assert narrower.vista == replace(preset.vista, mar_width=128) and narrower.train == config.train
+    assert pipeline.vista_run_dir(small, config=narrower) != pipeline.vista_run_dir(small, config=config)
+
+
+def test_model_fields_from_the_command_line_are_integers_of_the_vista_config():
+    assert pipeline.vista_integer_fields(["mar_width=128", "batch_multiplier=1"]) == {"mar_width": 128, "batch_multiplier": 1}
+    assert pipeline.vista_integer_fields([]) == {}
+    for wrong in (["style_routing=early"], ["mar_width=wide"], ["width=128"], ["mar_width"], ["token_dim=64"]):
+        with pytest.raises(ValueError, match="FIELD=INTEGER with FIELD one of"):
+            pipeline.vista_integer_fields(wrong)
