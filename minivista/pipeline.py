@@ -304,7 +304,7 @@ def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps:
     measures it, docs/course.md reads it."""
     preset = stage2_config(scale)
     return replace(preset, content_first_steps=content_first_steps, vista=replace(preset.vista, **vista_fields),
-                   train=replace(preset.train, steps=content_first_steps + mixed_steps, lr=lr or preset.train.lr))
+                   train=replace(preset.train, steps=content_first_steps + mixed_steps, lr=preset.train.lr if lr is None else lr))
 
 
 def vista_integer_fields(pairs: list[str]) -> dict[str, int]:

@@ -74,7 +74,7 @@ def main():
     parser.add_argument("--vista", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="integer VISTAConfig fields to change, a smaller model (mar_width=128 mlp_width=256)")
     parser.add_argument("--stage1", choices=("short", "full"), default="short")
-    parser.add_argument("--skip-default", action="store_true", help="do not score the finished default run")
+    parser.add_argument("--skip-default", action="store_true", help="do not score the finished default run (with --trunks: its trunk)")
     parser.add_argument("--trunks", action="store_true",
                         help="instead: score the base setting of this run's content trunk (and the default run's)")
     parser.add_argument("--out", type=Path, default=None)

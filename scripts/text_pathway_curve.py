@@ -16,7 +16,6 @@ the curve says whether a higher rate reaches that level in fewer steps, which is
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from lesson_stage2 import scored
@@ -38,8 +37,8 @@ def main():
     args = parser.parse_args()
     scale = get_scale(args.scale, 0)
     preset = pipeline.stage2_config(scale)
-    config = replace(preset, train=replace(preset.train, lr=args.lr))
-    pass1 = config.content_first_steps
+    pass1 = preset.content_first_steps
+    config = pipeline.shortened_stage2_config(scale, pass1, preset.train.steps - pass1, args.lr)  # the preset at that rate
     unreachable = [step for step in args.score if step % args.every or not 0 < step <= pass1]
     if unreachable:
         raise SystemExit(f"error: steps {unreachable} are not kept: score multiples of --every {args.every} up to the "
