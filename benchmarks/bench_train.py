@@ -30,7 +30,7 @@ from minivista import pipeline
 from minivista.config import get_scale
 from minivista.cross_batch import TermGuard, cross_batch_step
 from minivista.tokens import collate
-from minivista.vista import VISTA
+from minivista.vista import VISTA, VISTAConfig
 
 
 def matmul_rate(device: str, size: int = 2048, repeats: int = 10) -> float:
@@ -60,7 +60,7 @@ def main():
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        vista_fields = pipeline.vista_integer_fields(args.vista)
+        vista_fields = pipeline.integer_fields(VISTAConfig, args.vista)
     except ValueError as error:
         raise SystemExit(f"error: --vista {error}")
     scale = get_scale(args.scale, 0)

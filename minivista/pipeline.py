@@ -33,6 +33,7 @@ from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, trai
 from .config import Scale
 from .data import read_meta
 from .data_parallel import SINGLE, Processes
+from .dualae import DualAEConfig
 from .domain_randomisation import RANGES, randomised_features as film_at_random, randomised_key
 from .guidance import Guidance
 from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
@@ -296,6 +297,32 @@ def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> 
     return checkpoint
 
 
+# Notebook 04's loss ablation (section 6): each row is the scale's Stage 1 preset with these DualAEConfig
+# fields changed, trained for a tenth of the preset's steps (140 lose the alignment loss's finding) on
+# half its batch. Early in training a step's progress is bought by steps more than by crops: 16 crops
+# of each kind keep every row's finding in 0.6 of the preset's time, where 8 crops or a half-width
+# model lose some (docs/course.md, "Notebook 04's loss ablation on half the batch").
+LOSS_ABLATION = {"all losses": {}, "no alignment": {"use_alignment": False}, "no style loss": {"use_style": False},
+                 "no adversarial": {"use_adversarial": False}, "no cycle": {"use_cycle": False},
+                 "mean pooling": {"pooling": "mean"}}
+
+
+def loss_ablation_config(scale: Scale, row: str, steps: int | None = None, batch: int | None = None,
+                         **dualae_fields: int) -> tuple[Stage1Config, str]:
+    """(config, run name) of the loss ablation's `row` (a key of LOSS_ABLATION): `steps` (default a tenth of
+    the preset's, at least 20), `batch` motion and paired crops a step (default half the preset's), and
+    `dualae_fields` changed in every row (a smaller model, for scripts/lesson_stage1_ablation.py)."""
+    if row not in LOSS_ABLATION:
+        raise ValueError(f"unknown loss ablation row {row!r}; choose one of {list(LOSS_ABLATION)}")
+    preset = stage1_config(scale)
+    steps = steps or max(preset.train.steps // 10, 20)
+    batch = batch or max(preset.motion_batch // 2, 1)
+    config = replace(preset, motion_batch=batch, video_batch=batch,
+                     dualae=replace(preset.dualae, **dualae_fields, **LOSS_ABLATION[row]),
+                     train=replace(preset.train, steps=steps, checkpoint_every=steps))
+    return config, "ablation-" + row.replace(" ", "-")
+
+
 def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps: int, lr: float | None = None,
                             **vista_fields: int) -> Stage2Config:
     """The scale's Stage 2 preset with `content_first_steps` of pass 1 alone, then `mixed_steps` of all
@@ -307,11 +334,16 @@ def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps:
                    train=replace(preset.train, steps=content_first_steps + mixed_steps, lr=preset.train.lr if lr is None else lr))
 
 
-def vista_integer_fields(pairs: list[str]) -> dict[str, int]:
-    """FIELD=VALUE strings of a command line as integer VISTAConfig fields, refused with the known names.
-    The widths that Stage 1 and the text encoder fix (train_vista sets them) are not among them."""
-    fixed_elsewhere = {"token_dim", "text_dim", "pooled_dim", "style_dim"}
-    known = {f.name for f in fields(VISTAConfig) if f.type in (int, "int")} - fixed_elsewhere
+# The widths that the data, Stage 1 or the text encoder fix (train_dualae and train_vista set them):
+# not for a command line to change.
+FIXED_ELSEWHERE = {DualAEConfig: {"feature_dim", "video_dim", "views", "num_styles"},
+                   VISTAConfig: {"token_dim", "text_dim", "pooled_dim", "style_dim"}}
+
+
+def integer_fields(config_class, pairs: list[str]) -> dict[str, int]:
+    """FIELD=VALUE strings of a command line as integer fields of `config_class` (DualAEConfig or
+    VISTAConfig), refused with the names it knows; the widths FIXED_ELSEWHERE are not among them."""
+    known = {f.name for f in fields(config_class) if f.type in (int, "int")} - FIXED_ELSEWHERE[config_class]
     changed = {}
     for pair in pairs:
         name, _, value = pair.partition("=")

@@ -1,28 +1,28 @@
 """Does notebook 04's loss ablation show its findings in fewer steps? Its six rows at several step counts.
 
-    python scripts/lesson_stage1_ablation.py --scale small [--steps 140 280] [--out FILE.json]
+    python scripts/lesson_stage1_ablation.py --scale small [--steps 140 280] [--dualae FIELD=VALUE ...] [--batch N] [--out FILE.json]
 
 Notebook 04 (section 6) trains the scale's Stage 1 preset once per row with one loss switched off (or
-mean pooling) for a tenth of the preset's steps, 280 at the small scale, and reads the held-out
-figures; on a CPU without bf16 units those six runs are 20 of the notebook's 27 cold minutes
-(docs/course.md). This script trains the same six rows (the same run names, so the 280-step runs are
-the notebook's own and it finds them built) at each of `--steps`, times them, and prints each table,
-so that a shorter ablation can be read against the notebook's before the notebook uses it.
+mean pooling) for a tenth of the preset's steps (280 at the small scale) on half its batch, and reads
+the held-out figures (`pipeline.loss_ablation_config`); on a CPU without bf16 units those six runs
+are most of the notebook's cold time (docs/course.md). This script trains the same six rows (the same
+run names and configs, so the notebook finds the rows it asks for built) at each of `--steps`, times
+them, and prints each table, so that a cheaper ablation can be read against the notebook's before the
+notebook uses it. `--batch 32` trains every row on the preset's whole batch (the notebook's rows until
+2026-12-22), `--dualae width=96 video_width=192` with those DualAEConfig fields changed (integers; a
+smaller model, in run folders of its own).
 """
 
 import argparse
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from minivista import pipeline
 from minivista.atomic_io import atomic_write_json, json_ready
 from minivista.config import get_scale
+from minivista.dualae import DualAEConfig
 from minivista.dualae_training import evaluate
 
-# The rows of notebook 04, section 6: DualAEConfig fields changed from the preset.
-VARIANTS = {"all losses": {}, "no alignment": {"use_alignment": False}, "no style loss": {"use_style": False},
-            "no adversarial": {"use_adversarial": False}, "no cycle": {"use_cycle": False}, "mean pooling": {"pooling": "mean"}}
 COLUMNS = ("mpjpe_motion_cm", "mpjpe_video_cm", "path_error_video_cm", "style_probe_top1", "probe_meanstd_top1", "probe_mean_top1")
 
 
@@ -30,20 +30,29 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--scale", default="small")
     parser.add_argument("--steps", type=int, nargs="+", default=[140, 280], help="steps of every row, one table each")
+    parser.add_argument("--dualae", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="integer DualAEConfig fields of every row, a smaller model (width=96 video_width=192)")
+    parser.add_argument("--batch", type=int, default=None,
+                        help="motion and paired crops a step (default: the notebook's, half the preset's)")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    if min(args.steps) < 1:
-        raise SystemExit("error: --steps must be positive")
+    if min(args.steps) < 1 or (args.batch is not None and args.batch < 1):
+        raise SystemExit("error: --steps and --batch must be positive")
+    try:
+        model_fields = pipeline.integer_fields(DualAEConfig, args.dualae)
+    except ValueError as error:
+        raise SystemExit(f"error: --dualae {error}")
     scale = get_scale(args.scale, 0)
-    stage1 = pipeline.stage1_config(scale)
-    _, data = pipeline.dualae_run(scale, stage1)                          # the full Stage 1's sets (trained where missing)
-    report = {"scale": scale.name, "preset_steps": stage1.train.steps, "date": time.strftime("%Y-%m-%d"), "tables": {}}
+    data = pipeline.dualae_data(scale)                                    # the sets (the world and its features built where missing)
+    first_row, _ = pipeline.loss_ablation_config(scale, "all losses", batch=args.batch)
+    report = {"scale": scale.name, "preset_steps": pipeline.stage1_config(scale).train.steps, "dualae_changed": model_fields,
+              "batch": {"motion": first_row.motion_batch, "video": first_row.video_batch},
+              "date": time.strftime("%Y-%m-%d"), "tables": {}}
     for steps in args.steps:
         rows, seconds = {}, {}
-        for name, change in VARIANTS.items():
-            config = replace(stage1, dualae=replace(stage1.dualae, **change),
-                             train=replace(stage1.train, steps=steps, checkpoint_every=steps))
-            variant, _ = pipeline.dualae_run(scale, config, "ablation-" + name.replace(" ", "-"), data=data)
+        for name in pipeline.LOSS_ABLATION:
+            config, run_name = pipeline.loss_ablation_config(scale, name, steps, args.batch, **model_fields)
+            variant, _ = pipeline.dualae_run(scale, config, run_name, data=data)
             figures = evaluate(variant.inference_model, data, "test")
             rows[name] = {column: figures[column] for column in COLUMNS}
             seconds[name] = round(variant.seconds, 1)

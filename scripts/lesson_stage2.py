@@ -30,6 +30,7 @@ from minivista.guidance import Guidance
 from minivista.report import flat_evaluation
 from minivista.reproduce import prepared_data
 from minivista.training import load_checkpoint
+from minivista.vista import VISTAConfig
 from minivista.vista_training import load_vista, trunk_path
 
 GUIDANCE = Guidance("2way", 4.5)
@@ -82,7 +83,7 @@ def main():
     scale = get_scale(args.scale, 0)
     content_first, mixed = args.content_first, args.mixed
     try:
-        vista_fields = pipeline.vista_integer_fields(args.vista)
+        vista_fields = pipeline.integer_fields(VISTAConfig, args.vista)
     except ValueError as error:
         raise SystemExit(f"error: --vista {error}")
     config = pipeline.shortened_stage2_config(scale, content_first, mixed, args.lr, **vista_fields)

@@ -10,6 +10,8 @@ import torch
 
 from minivista import pipeline
 from minivista.config import get_scale
+from minivista.dualae import DualAEConfig
+from minivista.vista import VISTAConfig
 
 PACKAGE = Path(pipeline.__file__).parent
 # The modules that train, encode, score or sample what they are given: they never see a Scale.
@@ -91,6 +93,24 @@ def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one
     assert pipeline.lesson_stage1_config(ci) == (pipeline.stage1_config(ci), "dualae"), "the ci preset is short already"
 
 
+def test_each_loss_ablation_row_changes_one_loss_on_a_tenth_of_the_steps_and_half_the_batch():
+    small = get_scale("small")
+    preset = pipeline.stage1_config(small)
+    config, name = pipeline.loss_ablation_config(small, "no alignment")
+    assert name == "ablation-no-alignment"
+    assert (config.train.steps, config.train.checkpoint_every) == (preset.train.steps // 10,) * 2
+    assert config.motion_batch == config.video_batch == preset.motion_batch // 2
+    assert replace(config, motion_batch=preset.motion_batch, video_batch=preset.video_batch, train=preset.train,
+                   dualae=replace(config.dualae, use_alignment=True)) == preset, "one loss, the steps and the batch change"
+    names = {pipeline.loss_ablation_config(small, row)[1] for row in pipeline.LOSS_ABLATION}
+    assert len(names) == len(pipeline.LOSS_ABLATION) == 6
+    narrow, _ = pipeline.loss_ablation_config(small, "mean pooling", steps=140, batch=32, width=96)
+    assert (narrow.train.steps, narrow.motion_batch, narrow.dualae.width, narrow.dualae.pooling) == (140, 32, 96, "mean")
+    assert pipeline.loss_ablation_config(get_scale("ci"), "all losses")[0].train.steps == 20, "at least 20 steps"
+    with pytest.raises(ValueError, match="unknown loss ablation row"):
+        pipeline.loss_ablation_config(small, "no decoder")
+
+
 def test_a_shortened_stage2_changes_its_step_counts_and_rate_only():
     small = get_scale("small")
     preset = pipeline.stage2_config(small)
@@ -107,9 +127,13 @@ def test_a_shortened_stage2_changes_its_step_counts_and_rate_only():
     assert pipeline.vista_run_dir(small, config=narrower) != pipeline.vista_run_dir(small, config=config)
 
 
-def test_model_fields_from_the_command_line_are_integers_of_the_vista_config():
-    assert pipeline.vista_integer_fields(["mar_width=128", "batch_multiplier=1"]) == {"mar_width": 128, "batch_multiplier": 1}
-    assert pipeline.vista_integer_fields([]) == {}
+def test_model_fields_from_the_command_line_are_integers_of_the_config():
+    assert pipeline.integer_fields(VISTAConfig, ["mar_width=128", "batch_multiplier=1"]) == {"mar_width": 128, "batch_multiplier": 1}
+    assert pipeline.integer_fields(VISTAConfig, []) == {}
     for wrong in (["style_routing=early"], ["mar_width=wide"], ["width=128"], ["mar_width"], ["token_dim=64"]):
         with pytest.raises(ValueError, match="FIELD=INTEGER with FIELD one of"):
-            pipeline.vista_integer_fields(wrong)
+            pipeline.integer_fields(VISTAConfig, wrong)
+    assert pipeline.integer_fields(DualAEConfig, ["width=96", "video_width=192"]) == {"width": 96, "video_width": 192}
+    for wrong in (["mar_width=128"], ["pooling=mean"], ["video_dim=64"], ["num_styles=3"]):
+        with pytest.raises(ValueError, match="FIELD=INTEGER with FIELD one of"):
+            pipeline.integer_fields(DualAEConfig, wrong)
