@@ -33,8 +33,8 @@ from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, trai
 from .config import Scale
 from .data import read_meta
 from .data_parallel import SINGLE, Processes
-from .dualae import DualAEConfig
 from .domain_randomisation import RANGES, randomised_features as film_at_random, randomised_key
+from .dualae import DualAEConfig
 from .guidance import Guidance
 from .dualae_training import STAGE1_PRESETS, Stage1Config, Stage1Data, load_data, load_dualae, run_name as dualae_run_name, train_dualae
 from .evaluation_protocol import EVALUATION_PRESETS, EvaluationConfig, Evaluators, evaluators_for, settings_for
