@@ -323,6 +323,19 @@ def loss_ablation_config(scale: Scale, row: str, steps: int | None = None, batch
     return config, "ablation-" + row.replace(" ", "-")
 
 
+# On a cold start notebook 04 trains only the two rows that carry the ablation's main finding (the
+# alignment loss carries the video branch): the six took 10.6 of its 16.6 cold minutes on a 2-core CPU
+# without bf16 units, the two 2.7 of 8.3 (docs/course.md).
+COLD_LOSS_ABLATION = ("all losses", "no alignment")
+
+
+def lesson_loss_ablation(scale: Scale) -> tuple[str, ...]:
+    """The LOSS_ABLATION rows notebook 04 trains: every row where its Stage 1 is the full run
+    (`lesson_stage1_config`), the COLD_LOSS_ABLATION rows where it is the cold start's shorter one."""
+    _, stage1_run = lesson_stage1_config(scale)
+    return tuple(LOSS_ABLATION) if stage1_run == "dualae" else COLD_LOSS_ABLATION
+
+
 def shortened_stage2_config(scale: Scale, content_first_steps: int, mixed_steps: int, lr: float | None = None,
                             **vista_fields: int) -> Stage2Config:
     """The scale's Stage 2 preset with `content_first_steps` of pass 1 alone, then `mixed_steps` of all

@@ -88,9 +88,12 @@ def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one
     steps = preset.train.steps
     torch.save({"step": steps - 1, "run_config": {"train": {"steps": steps}}}, full)
     assert pipeline.lesson_stage1_config(small)[1] != "dualae", "an unfinished full run is not the lesson's"
+    assert pipeline.lesson_loss_ablation(small) == pipeline.COLD_LOSS_ABLATION == ("all losses", "no alignment")
     torch.save({"step": steps, "run_config": {"train": {"steps": steps}}}, full)
     assert pipeline.lesson_stage1_config(small) == (preset, "dualae")
+    assert pipeline.lesson_loss_ablation(small) == tuple(pipeline.LOSS_ABLATION), "every row once the full run is built"
     assert pipeline.lesson_stage1_config(ci) == (pipeline.stage1_config(ci), "dualae"), "the ci preset is short already"
+    assert pipeline.lesson_loss_ablation(ci) == tuple(pipeline.LOSS_ABLATION)
 
 
 def test_each_loss_ablation_row_changes_one_loss_on_a_tenth_of_the_steps_and_half_the_batch():
