@@ -291,3 +291,15 @@ def token_probes(model: DualAE, data: Stage1Data, split: str = "test", device: s
 def summary_line(metrics: dict) -> str:
     keys = ("mpjpe_motion_cm", "mpjpe_video_cm", "style_probe_top1", "probe_meanstd_top1", "probe_mean_top1")
     return "DUALAE_SUMMARY " + " ".join(f"{k}={metrics[k]:.4f}" for k in keys)
+
+
+# The figures a loss ablation reads (notebook 04's section 6, scripts/lesson_stage1_ablation.py)
+ABLATION_COLUMNS = ("mpjpe_motion_cm", "mpjpe_video_cm", "path_error_video_cm", "style_probe_top1", "probe_meanstd_top1",
+                    "probe_mean_top1")
+
+
+def ablation_table(rows: dict[str, dict]) -> str:
+    """A header of ABLATION_COLUMNS, then one line a row: {row name: `evaluate`'s figures}."""
+    lines = [f"{'':16s}" + "".join(f"{column[:20]:>22s}" for column in ABLATION_COLUMNS)]
+    lines += [f"{name:16s}" + "".join(f"{row[column]:22.3f}" for column in ABLATION_COLUMNS) for name, row in rows.items()]
+    return "\n".join(lines)

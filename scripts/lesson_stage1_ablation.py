@@ -21,9 +21,7 @@ from minivista import pipeline
 from minivista.atomic_io import atomic_write_json, json_ready
 from minivista.config import get_scale
 from minivista.dualae import DualAEConfig
-from minivista.dualae_training import evaluate
-
-COLUMNS = ("mpjpe_motion_cm", "mpjpe_video_cm", "path_error_video_cm", "style_probe_top1", "probe_meanstd_top1", "probe_mean_top1")
+from minivista.dualae_training import ABLATION_COLUMNS, ablation_table, evaluate
 
 
 def main():
@@ -54,13 +52,11 @@ def main():
             config, run_name = pipeline.loss_ablation_config(scale, name, steps, args.batch, **model_fields)
             variant, _ = pipeline.dualae_run(scale, config, run_name, data=data)
             figures = evaluate(variant.inference_model, data, "test")
-            rows[name] = {column: figures[column] for column in COLUMNS}
+            rows[name] = {column: figures[column] for column in ABLATION_COLUMNS}
             seconds[name] = round(variant.seconds, 1)
         report["tables"][str(steps)] = {"rows": rows, "training_seconds": seconds}
         print(f"\n{steps} steps a row, {sum(seconds.values()):.0f} s of training in all")
-        print(f"{'':16s}" + "".join(f"{column[:20]:>22s}" for column in COLUMNS))
-        for name, row in rows.items():
-            print(f"{name:16s}" + "".join(f"{row[column]:22.3f}" for column in COLUMNS), flush=True)
+        print(ablation_table(rows), flush=True)
     if args.out:
         atomic_write_json(args.out, json_ready(report))
 

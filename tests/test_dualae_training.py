@@ -1,4 +1,4 @@
-"""dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints (whole or mapped) and feature caches refuse what is not theirs, video statistics."""
+"""dualae_training.py: a trained DualAE loads back with its normaliser, checkpoints (whole or mapped) and feature caches refuse what is not theirs, video statistics, the ablation table."""
 
 from pathlib import Path
 
@@ -8,6 +8,7 @@ import torch
 from helpers import STAGE1_CONFIG
 
 from minivista.dualae import DualAE
+from minivista.dualae_training import ABLATION_COLUMNS, ablation_table
 from minivista.atomic_io import atomic_save_npz
 from minivista.training import TrainConfig, Trainer, load_checkpoint
 from minivista.video_features import load_features
@@ -79,3 +80,11 @@ def test_video_features_are_standardised_before_the_first_convolution():
     unit = torch.randn(1, 2, 4, 24)
     as_recorded = torch.from_numpy(mean)[None, :, None] + unit * torch.from_numpy(std)[None, :, None]  # (1, 2, 4, 24)
     assert torch.allclose(standardised.encode_video(as_recorded), raw.encode_video(unit), atol=1e-5)
+
+
+def test_ablation_table_prints_every_row_under_its_columns():
+    figures = {column: float(k) for k, column in enumerate(ABLATION_COLUMNS)}
+    table = ablation_table({"all losses": figures, "no alignment": {**figures, "mpjpe_video_cm": 9.5}}).splitlines()
+    assert len(table) == 3 and table[0].split() == [column[:20] for column in ABLATION_COLUMNS]
+    assert table[1].split() == ["all", "losses"] + [f"{k:.3f}" for k in range(len(ABLATION_COLUMNS))]
+    assert table[2].split()[3] == "9.500"
