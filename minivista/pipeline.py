@@ -402,6 +402,14 @@ def vista(scale: Scale, config: Stage2Config | None = None, out: str | Path | No
     return trainer, data, {"style_classifier_test_top1": classifier_accuracy, **report}
 
 
+def lesson_vista(scale: Scale, **vista_arguments):
+    """`vista` on the Stage 1 the notebooks teach with (`lesson_stage1`): the default Stage 2 run where
+    the full Stage 1 is built, else the same preset on the cold start's shorter Stage 1. Trained there,
+    the preset keeps the text and the style (base R-P3 0.90, styled SRA 0.98) but its decoder adds foot
+    skating of its own (docs/course.md, "Stage 2 on the cold start's Stage 1")."""
+    return vista(scale, stage1_checkpoint=lesson_stage1(scale), **vista_arguments)
+
+
 def variant_runs(scale: Scale, variant: str, device: str = "cpu", progress: bool = False):
     """A Stage 1 variant's two stages, trained where missing (Stage 1 as `variant_dualae_run`, Stage 2
     on its tokens with the scale's preset): (the Stage 1 checkpoint, Stage 2's trainer, its tokens)."""

@@ -102,11 +102,12 @@ class PlannedRun:
     trunk: Path | None = None          # the kept state it starts from (None: it trains from step 0)
 
 
-def run_plan(scale: Scale) -> dict[str, PlannedRun]:
-    """Every run the tables need, by name."""
+def run_plan(scale: Scale, stage1: Path | None = None) -> dict[str, PlannedRun]:
+    """Every run the tables need, by name, on the scale's default Stage 1 (or the checkpoint `stage1`,
+    as a notebook's cold start passes `pipeline.lesson_stage1`; the mean-pooling ablation keeps its own)."""
     config = stage2_config(scale)
     short = replace(config, train=replace(config.train, steps=config.content_first_steps + pipeline.ablation_steps(scale)))
-    default_stage1 = pipeline.dualae_run_dir(scale) / "checkpoint.pt"
+    default_stage1 = Path(stage1 or pipeline.dualae_run_dir(scale) / "checkpoint.pt")
     vista_folder = pipeline.vista_run_dir(scale, "vista", config, default_stage1)
     plan = {"VISTA": PlannedRun(config, vista_folder, default_stage1)}
     for name in ("none",) + ABLATIONS:
@@ -118,9 +119,10 @@ def run_plan(scale: Scale) -> dict[str, PlannedRun]:
     return plan
 
 
-def train_run(scale: Scale, name: str, device: str = "cpu", progress: bool = False, until: int | None = None):
-    """Train (or load) one run of the plan, from its trunk where it has one; its Trainer."""
-    run = run_plan(scale)[name]
+def train_run(scale: Scale, name: str, device: str = "cpu", progress: bool = False, until: int | None = None,
+              stage1: Path | None = None):
+    """Train (or load) one run of the plan (`run_plan(scale, stage1)`), from its trunk where it has one; its Trainer."""
+    run = run_plan(scale, stage1)[name]
     trainer, _, _ = pipeline.vista(scale, run.config, out=run.folder, device=device, progress=progress, stage1_checkpoint=run.stage1,
                                 data=prepared_data(scale, run.stage1, device), until=until, trunk=run.trunk)
     return trainer

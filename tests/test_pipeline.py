@@ -96,6 +96,22 @@ def test_a_notebook_teaches_with_the_full_stage1_once_finished_and_a_shorter_one
     assert pipeline.lesson_loss_ablation(ci) == tuple(pipeline.LOSS_ABLATION)
 
 
+def test_the_lesson_stage2_reads_the_lesson_stage1_and_is_the_default_run_once_stage1_is_built(tmp_path, monkeypatch):
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    small = get_scale("small")
+    full = pipeline.dualae_run_dir(small) / "checkpoint.pt"
+    full.parent.mkdir(parents=True)
+    steps = pipeline.stage1_config(small).train.steps
+    torch.save({"step": steps, "run_config": {"train": {"steps": steps}}}, full)
+    assert pipeline.lesson_stage1(small) == full, "a built full Stage 1 is the lesson's, not trained again"
+    assert pipeline.vista_run_dir(small, stage1=pipeline.lesson_stage1(small)) == pipeline.vista_run_dir(small)
+    calls = []
+    monkeypatch.setattr(pipeline, "lesson_stage1", lambda scale: tmp_path / f"{scale.name}-lesson.pt")
+    monkeypatch.setattr(pipeline, "vista", lambda scale, **arguments: calls.append(arguments))
+    pipeline.lesson_vista(small, until=600)
+    assert calls == [{"stage1_checkpoint": tmp_path / "small-lesson.pt", "until": 600}]
+
+
 def test_each_loss_ablation_row_changes_one_loss_on_a_tenth_of_the_steps_and_half_the_batch():
     small = get_scale("small")
     preset = pipeline.stage1_config(small)

@@ -368,6 +368,21 @@ def test_ablation_runs_differ_from_their_reference_by_one_switch_only():
     assert all(run.trunk == trunk_path(plan["VISTA"].folder, vista) for run in plan.values() if run.trunk)
 
 
+def test_a_plan_on_another_stage1_moves_every_run_but_the_mean_pooling_ablation(tmp_path):
+    from minivista.config import get_scale
+    from minivista.reproduce import run_plan
+    from minivista.vista_training import trunk_path
+    scale = get_scale("ci")
+    default, lesson = run_plan(scale), run_plan(scale, tmp_path / "shorter.pt")
+    for name, run in lesson.items():
+        assert run.config == default[name].config, "the Stage 1 changes no Stage 2 setting"
+        if name == "mean pooling":
+            assert run == default[name], "the mean-pooling ablation reads its own Stage 1"
+        else:
+            assert run.stage1 == tmp_path / "shorter.pt" and run.folder != default[name].folder
+    assert all(run.trunk == trunk_path(lesson["VISTA"].folder, lesson["VISTA"].config) for run in lesson.values() if run.trunk)
+
+
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
     from minivista.pipeline import evaluation_config
