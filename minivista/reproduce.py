@@ -107,15 +107,15 @@ def run_plan(scale: Scale, stage1: Path | None = None) -> dict[str, PlannedRun]:
     as a notebook's cold start passes `pipeline.lesson_stage1`; the mean-pooling ablation keeps its own)."""
     config = stage2_config(scale)
     short = replace(config, train=replace(config.train, steps=config.content_first_steps + pipeline.ablation_steps(scale)))
-    default_stage1 = Path(stage1 or pipeline.dualae_run_dir(scale) / "checkpoint.pt")
-    vista_folder = pipeline.vista_run_dir(scale, "vista", config, default_stage1)
-    plan = {"VISTA": PlannedRun(config, vista_folder, default_stage1)}
+    stage1_checkpoint = Path(stage1 or pipeline.dualae_run_dir(scale) / "checkpoint.pt")
+    vista_folder = pipeline.vista_run_dir(scale, "vista", config, stage1_checkpoint)
+    plan = {"VISTA": PlannedRun(config, vista_folder, stage1_checkpoint)}
     for name in ("none",) + ABLATIONS:
         variant = ablation_config(name, short)
-        stage1 = mean_pooling_stage1(scale)[1] if name == "mean pooling" else default_stage1
+        run_stage1 = mean_pooling_stage1(scale)[1] if name == "mean pooling" else stage1_checkpoint
         trunk = trunk_path(vista_folder, config) if name in FROM_TRUNK and config.content_first_steps else None
-        folder = pipeline.vista_run_dir(scale, "vista-" + name.replace(" ", "-") + ("-from-trunk" if trunk else ""), variant, stage1)
-        plan[name] = PlannedRun(variant, folder, stage1, trunk)
+        folder = pipeline.vista_run_dir(scale, "vista-" + name.replace(" ", "-") + ("-from-trunk" if trunk else ""), variant, run_stage1)
+        plan[name] = PlannedRun(variant, folder, run_stage1, trunk)
     return plan
 
 

@@ -23,7 +23,6 @@ from minivista import pipeline
 from minivista.atomic_io import atomic_write_json
 from minivista.config import get_scale
 from minivista.metrics import foot_skating_ratio, mpjpe
-from minivista.reproduce import prepared_data
 from minivista.sampling import features_to_motion
 from minivista.skating import running_split
 
@@ -65,8 +64,8 @@ def main():
         raise SystemExit(f"error: Stage 1 checkpoint {checkpoint} is missing or unfinished: train it first "
                          f"(python -m minivista train-dualae --scale {scale.name}, or notebook 04 for the shorter run)")
     start = time.perf_counter()
-    data = prepared_data(scale, checkpoint, "cpu")
-    dualae, _ = pipeline.dualae(scale, checkpoint=checkpoint)
+    dualae, features = pipeline.dualae(scale, checkpoint=checkpoint)                   # loaded once: its tokens and clips too
+    data = pipeline.tokens(scale, dualae, features, pipeline.text_encoder(scale))
     dualae.eval()
     report = {"scale": scale.name, "stage1": args.stage1, "stage1_checkpoint": str(checkpoint), "date": time.strftime("%Y-%m-%d"),
               "content test": reconstruction_skating(dualae, data.content["test"], data.normalizer),
