@@ -194,16 +194,19 @@ def trunk_job(scale: Scale, device: str, progress: bool) -> dict[str, float]:
     return {TRUNK: round(trainer.seconds, 1)}
 
 
-def data_and_settings(scale: Scale, run: str, device: str):
-    """A run's DualAE tokens and prompts, and the evaluation settings drawn from them."""
-    stage1_checkpoint = run_plan(scale)["VISTA" if run in BASELINE_ROWS else run].stage1
+def data_and_settings(scale: Scale, run: str, device: str, stage1: Path | None = None):
+    """A run's DualAE tokens and prompts, and the evaluation settings drawn from them (the run as
+    `run_plan(scale, stage1)` plans it)."""
+    stage1_checkpoint = run_plan(scale, stage1)["VISTA" if run in BASELINE_ROWS else run].stage1
     data = prepared_data(scale, stage1_checkpoint, device)
     return data, cached(("settings", scale, str(stage1_checkpoint)), lambda: pipeline.settings(scale, data))
 
 
-def process_evaluators(scale: Scale, device: str):
-    """Trained (or loaded from their cache) on the default DualAE's ground truth."""
-    data = prepared_data(scale, run_plan(scale)["VISTA"].stage1, device)
+def process_evaluators(scale: Scale, device: str, stage1: Path | None = None):
+    """Trained (or loaded from their cache) on the ground truth's motions and captions, which no Stage 1
+    changes: `stage1` names the DualAE whose token data carries them (default: the scale's), so that a
+    cold start that has only notebook 04's shorter Stage 1 does not train the full one for them."""
+    data = prepared_data(scale, run_plan(scale, stage1)["VISTA"].stage1, device)
     return cached(("evaluators", scale), lambda: pipeline.evaluators(scale, data, device=device))
 
 

@@ -383,6 +383,26 @@ def test_a_plan_on_another_stage1_moves_every_run_but_the_mean_pooling_ablation(
     assert all(run.trunk == trunk_path(lesson["VISTA"].folder, lesson["VISTA"].config) for run in lesson.values() if run.trunk)
 
 
+def test_the_evaluation_data_and_evaluators_read_the_stage1_they_are_given(monkeypatch, tmp_path):
+    """Notebook 08 on a cold start has only notebook 04's shorter Stage 1: its evaluation must not
+    build the scale's full Stage 1 (23 min on a CPU without bf16 units) for its tokens."""
+    from minivista import pipeline, reproduce
+    from minivista.config import get_scale
+    read = []
+    monkeypatch.setattr(reproduce, "_CACHE", {})
+    monkeypatch.setattr(pipeline, "dualae", lambda scale, device, checkpoint: (read.append(checkpoint), None))
+    monkeypatch.setattr(pipeline, "text_encoder", lambda *args: None)
+    monkeypatch.setattr(pipeline, "tokens", lambda *args: "data")
+    monkeypatch.setattr(pipeline, "settings", lambda scale, data: {"transfer": data})
+    monkeypatch.setattr(pipeline, "evaluators", lambda scale, data, device: ("evaluators", data))
+    scale, shorter = get_scale("ci"), tmp_path / "shorter.pt"
+    assert reproduce.data_and_settings(scale, "VISTA", "cpu", shorter) == ("data", {"transfer": "data"})
+    assert reproduce.process_evaluators(scale, "cpu", shorter) == ("evaluators", "data")
+    assert read == [shorter], "one DualAE, the one given, read once and cached"
+    reproduce.data_and_settings(scale, "VISTA", "cpu")
+    assert read == [shorter, pipeline.dualae_run_dir(scale) / "checkpoint.pt"], "without it: the scale's default Stage 1"
+
+
 def test_every_sampling_unit_is_scheduled_once_after_its_run_and_the_evaluators():
     from minivista.config import get_scale
     from minivista.pipeline import evaluation_config
