@@ -12,6 +12,8 @@ side by side with `--threads 1` measure what `reproduce`'s two worker processes 
 also prints the median ms of a step with every pass and the cycle, without the cycle, and of pass 1
 alone. The preset's whole Stage 2 run is projected from pass 1's median for its content-first
 steps and the mean step for the rest; budget (issue 17): 25 minutes at the small scale.
+`--profile` also prints the operators that take a step's CPU time (torch.profiler over four steps, two
+with the cycle), what the time could be won back from.
 `--attention-bias alibi` times the transformer with ALiBi's distance penalty (docs/content_style.md §12).
 `--vista mar_width=128 mlp_width=256` times a model with those VISTAConfig fields changed (integers), what a
 smaller model for a cold start would save a step (docs/course.md).
@@ -54,6 +56,7 @@ def main():
     parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own choice)")
     parser.add_argument("--passes", action="store_true", help="also time a step of each pass mix (median ms)")
+    parser.add_argument("--profile", action="store_true", help="also print the operators taking the CPU time")
     parser.add_argument("--attention-bias", choices=("none", "alibi"), default="none")
     parser.add_argument("--vista", nargs="*", default=[], metavar="FIELD=VALUE", help="integer VISTAConfig fields to change")
     args = parser.parse_args()
@@ -122,6 +125,11 @@ def main():
         step_ms[name] = 1000 * float(np.median(times))
         if args.passes:  # what a step costs with the cycle, without it, and with pass 1 alone (content_first_steps)
             print(f"step_ms_{name}={step_ms[name]:.0f}")
+    if args.profile:
+        with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as profiler:
+            for index, batch in enumerate(fixed[:4]):
+                step(batch, run_cycle=index % 2 == 1)
+        print(profiler.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
     # The preset's run: its content-first steps at pass 1's cost, the rest at the mean step's (cycle half the time).
     content_first = config.content_first_steps
     minutes = (content_first * step_ms["pass1"] / 1000 + (config.train.steps - content_first) * seconds) / 60
