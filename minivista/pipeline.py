@@ -419,11 +419,12 @@ def variant_runs(scale: Scale, variant: str, device: str = "cpu", progress: bool
 
 
 def baseline(scale: Scale, method: str, device: str = "cpu", progress: bool = False, data: TokenData | None = None,
-             config=None):
-    """A baseline trained (or resumed, or loaded when finished) on the scale's DualAE tokens, captions and
-    frozen video features, as VISTA is: (model, tokens, report)."""
+             config=None, stage1_checkpoint: Path | None = None):
+    """A baseline trained (or resumed, or loaded when finished) on a DualAE's tokens (the scale's, or the
+    checkpoint `stage1_checkpoint`, as a notebook's cold start passes `lesson_stage1`), the captions and
+    the frozen video features, as VISTA is: (model, tokens, report). `data` must be that DualAE's tokens."""
     config = config or baseline_config(scale, method)
-    stage1_checkpoint = dualae_run_dir(scale) / "checkpoint.pt"
+    stage1_checkpoint = Path(stage1_checkpoint or dualae_run_dir(scale) / "checkpoint.pt")
     dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint)
     encoder = text_encoder(scale)
     data = data or tokens(scale, dualae_model, clip_features, encoder)

@@ -112,6 +112,24 @@ def test_the_lesson_stage2_reads_the_lesson_stage1_and_is_the_default_run_once_s
     assert calls == [{"stage1_checkpoint": tmp_path / "small-lesson.pt", "until": 600}]
 
 
+def test_a_baseline_trains_on_the_stage1_it_is_given_in_a_folder_of_its_own(tmp_path, monkeypatch):
+    """Notebook 10 on a cold start passes notebook 04's Stage 1: the baselines read its DualAE and video
+    latents (not the scale's full run, which would be trained for them) and keep their runs apart."""
+    monkeypatch.setenv(pipeline.ARTIFACTS_ENV, str(tmp_path))
+    small, shorter = get_scale("small"), tmp_path / "shorter.pt"
+    read, trained = [], []
+    monkeypatch.setattr(pipeline, "dualae", lambda scale, device, progress, checkpoint: (read.append(checkpoint), "features"))
+    monkeypatch.setattr(pipeline, "text_encoder", lambda scale: None)
+    monkeypatch.setattr(pipeline, "train_smoodi", lambda config, dualae, data, features, out, stage1, *rest: (trained.append((out, stage1)), {}))
+    pipeline.baseline(small, "smoodi", data="tokens", stage1_checkpoint=shorter)
+    pipeline.baseline(small, "smoodi", data="tokens")
+    default = pipeline.dualae_run_dir(small) / "checkpoint.pt"
+    assert read == [shorter, default]
+    assert trained == [(pipeline.baseline_run_dir(small, "smoodi", stage1=shorter), shorter),
+                       (pipeline.baseline_run_dir(small, "smoodi"), default)]
+    assert trained[0][0] != trained[1][0], "each Stage 1's baseline in its own folder"
+
+
 def test_each_loss_ablation_row_changes_one_loss_on_a_tenth_of_the_steps_and_half_the_batch():
     small = get_scale("small")
     preset = pipeline.stage1_config(small)
