@@ -12,6 +12,7 @@
     vista       runs/vista-TAG/                      vista_training.py: Stage 2
     baselines   runs/smoodi-TAG/, runs/lora-mdm-TAG/ baselines/: the paper's SMooDi and LoRA-MDM on the same tokens
     evaluators  evaluators/                          evaluation_protocol.py: the frozen scorers
+    units       sampled-units/                       unit_store.py: each sampled unit's scores, for `reproduce` to resume
 
 Each step calls the one above it first, so asking for any artifact builds whatever it needs and
 nothing more, and a second call only loads. This is the only module that maps a scale to folders
@@ -64,6 +65,11 @@ def artifact_dir(scale: Scale) -> Path:
     """
     root = Path(os.environ.get(ARTIFACTS_ENV) or Path(__file__).resolve().parents[1] / "artifacts")
     return root / f"{scale.name}-seed{scale.seed}"
+
+
+def unit_store_dir(scale: Scale) -> Path:
+    """Where `reproduce` keeps each sampled unit's scores (unit_store.py); delete it to sample them all again."""
+    return artifact_dir(scale) / "sampled-units"
 
 
 def world_dir(scale: Scale) -> Path:

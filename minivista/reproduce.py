@@ -34,6 +34,10 @@ last sampling unit: a row's units are sampled as soon as its run and the evaluat
 so no worker waits idle for the other to finish the last training, and a unit two rows share is
 sampled once (`row_units`).
 
+Each sampled unit's scores are kept too (unit_store.py, under the artifacts' sampled-units/), named
+by the code, weights, prompts and settings that made them: a reproduction stopped at any point and
+called again trains and samples only what it had not finished.
+
 `reproduce --rows SMooDi LoRA-MDM` trains and samples only those rows (`jobs_for_rows`) and puts them
 into the full run's results.json, but only where this call reproduces that run's GT row and its
 evaluators' accuracy (the same world, DualAE, tokens and evaluators): rows scored by other
@@ -62,6 +66,8 @@ from .guidance import Guidance
 from .atomic_io import atomic_write_json, atomic_write_text, json_ready, read_json
 from .report import BASELINE_ROWS, NO_STYLE_ROW, RECOMMENDED_ROW, markdown, plot, table2_row, table2_spearman, versions
 from .schedule import Job, default_workers, run_schedule
+from .training import resolve_precision
+from .unit_store import setting_digest, source_digest, stored_scores, weights_digest
 from .dualae_training import Stage1Config
 from .pipeline import evaluation_config, stage1_config, stage2_config
 from .vista_training import Stage2Config, load_vista, trunk_path
@@ -226,16 +232,27 @@ def ground_truth_job(scale: Scale, device: str) -> dict:
 
 
 def sample_job(scale: Scale, unit: tuple, device: str) -> dict:
-    """Sample and score one unit (run, guidance, setting, replication): that replication's metrics."""
+    """Sample and score one unit (run, guidance, setting, replication): that replication's metrics,
+    read back instead where this code scored it before on the same weights and prompts (unit_store.py)."""
     run, guidance, setting, replication = unit
     data, settings = data_and_settings(scale, run, device)
     if run in BASELINE_ROWS:
-        model = cached(("baseline", run), lambda: pipeline.trained_baseline(scale, BASELINE_ROWS[run], device))
+        key = ("baseline", run)
+        model = cached(key, lambda: pipeline.trained_baseline(scale, BASELINE_ROWS[run], device))
     else:
         folder = run_plan(scale)[run].folder
-        model = cached(("run", str(folder)), lambda: load_vista(folder / "checkpoint.pt", device))
-    return sample_setting(model, settings[setting], guidance, process_evaluators(scale, device), process_text_encoder(scale), data,
-                          evaluation_config(scale), scale.seed, replication)
+        key = ("run", str(folder))
+        model = cached(key, lambda: load_vista(folder / "checkpoint.pt", device))
+    evaluators, text_encoder, config = process_evaluators(scale, device), process_text_encoder(scale), evaluation_config(scale)
+    described = {"unit": unit_name(unit), "scale": scale.name, "seed": scale.seed, "protocol": asdict(config), "device": device,
+                 "threads": torch.get_num_threads(), "precision": resolve_precision(config.precision, torch.device(device)),
+                 "versions": versions(), "source": cached(("source",), source_digest),
+                 "model": cached(("weights",) + key, lambda: weights_digest(model)),
+                 "evaluators": cached(("weights", "evaluators"), lambda: weights_digest(evaluators.text_motion, evaluators.style)),
+                 "setting": cached(("setting digest", run, setting), lambda: setting_digest(settings[setting], text_encoder))}
+    return stored_scores(pipeline.unit_store_dir(scale), unit_name(unit), described,
+                         lambda: sample_setting(model, settings[setting], guidance, evaluators, text_encoder, data, config,
+                                                scale.seed, replication))
 
 
 def candidate_units(config) -> list[tuple]:

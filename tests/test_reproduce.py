@@ -74,17 +74,21 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert markdown.startswith("# minivista reproduction") and "| SMooDi | 68.1 / " in markdown  # the paper's number beside ours
     assert (out / "table2_sweep.png").stat().st_size > 1000
     assert 0 <= results["evaluators"]["style"]["ground_truth_sra"] <= 1
+    from minivista.config import get_scale
+    from minivista.reproduce import reproduction_jobs
+    units = {name for name in reproduction_jobs(get_scale("ci"), "cpu", False) if name.startswith("sample ")}
+    stored_units = {json.loads(path.read_text())["unit"] for path in (artifacts / "ci-seed0" / "sampled-units").iterdir()}
+    assert units <= stored_units, "every sampled unit is kept, so that a stopped reproduction resumes"
 
-    # A row sampled again into the full run's file (reproduce --rows) is the row the full run sampled
+    # A row sampled again into the full run's file (reproduce --rows) is the row the full run sampled:
+    # its units are read back from the unit store, so bit for bit (sampled afresh in a new worker,
+    # float rounding moved MPJPE by 3e-6 and flipped a few frames of foot skating).
     stored = json.loads((out / "results.json").read_text())
     row = stored["table1"].pop("SMooDi")
     (out / "results.json").write_text(json.dumps(stored))
     main(["reproduce", "--scale", "ci", "--out", str(out), "--rows", "SMooDi"])
     merged = json.loads((out / "results.json").read_text())
-    # Not bit for bit: the same unit sampled in a fresh worker and in one that trained runs first
-    # differs in float rounding (MPJPE by 3e-6, FID by up to 2e-4 relative), which flips a few frames
-    # of foot skating; the rates of motions agree exactly (_close_rows).
-    assert _close_rows(merged["table1"]["SMooDi"], row) and list(merged["table1"]) == list(results["table1"])
+    assert merged["table1"]["SMooDi"] == row and list(merged["table1"]) == list(results["table1"])
     assert merged["table1"]["VISTA-2way"] == results["table1"]["VISTA-2way"] and merged["table2"] == results["table2"]
     assert 0 < merged["seconds"]["added_rows_work"] and set(merged["seconds"]["added_rows"]) == {"SMooDi"}
     assert merged["targets"]["reproduce minutes <= 90"]["value"] > results["seconds"]["total"] / 60
