@@ -14,6 +14,7 @@ import io
 import json
 import os
 import tempfile
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +91,16 @@ def atomic_torch_save(path: str | Path, value) -> Path:
     buffer = io.BytesIO()
     torch.save(value, buffer)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+def described(config, later_fields: tuple[str, ...]) -> dict:
+    """A config as a run records it (JSON types). The `later_fields` came after the first runs; at
+    their defaults they are left out, so those runs keep their names and resume."""
+    description = json.loads(json.dumps(asdict(config)))
+    for name in later_fields:
+        if getattr(config, name) == getattr(type(config), name):
+            del description[name]
+    return description
 
 
 def cache_key(described, digits: int, sort_keys: bool = True, tensors: dict | None = None) -> str:

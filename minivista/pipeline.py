@@ -24,11 +24,12 @@ made the artifact, so a changed config or weight builds afresh.
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict, fields, replace
+from dataclasses import fields, replace
 import os
 from pathlib import Path
 
 from .atomic_io import cache_key
+from .baselines.denoiser import described_baseline
 from .baselines.lora_mdm import LORA_MDM_PRESETS, load_lora_mdm, train_lora_mdm
 from .baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, load_smoodi, train_smoodi
 from .config import Scale
@@ -154,8 +155,7 @@ def baseline_run_dir(scale: Scale, method: str, config=None, stage1: Path | None
     """A baseline's folder, named by its config and the Stage 1 checkpoint whose tokens (and video latents) it reads."""
     config = config or baseline_config(scale, method)
     stage1 = stage1 or dualae_run_dir(scale) / "checkpoint.pt"
-    described = [asdict(config), str(stage1)]
-    return artifact_dir(scale) / "runs" / f"{method}-{cache_key(described, 8)}"
+    return artifact_dir(scale) / "runs" / f"{method}-{cache_key([described_baseline(config), str(stage1)], 8)}"
 
 
 def vista_run_dir(scale: Scale, name: str = "vista", config: Stage2Config | None = None, stage1: Path | None = None) -> Path:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .atomic_io import cache_key
+from .atomic_io import cache_key, described
 from .cross_batch import TermGuard, other_references, cross_batch_step
 from .data_parallel import SINGLE, Processes
 from .diffusion import DiffusionConfig
@@ -95,16 +95,6 @@ def run_name(config: Stage2Config, stage1_checkpoint: Path, name: str = "vista")
     and of the Stage 1 checkpoint it reads, so that either changed trains afresh."""
     recorded = described_stage2(replace(config, train=replace(config.train, seed=0, device="cpu")))
     return f"{name}-{cache_key([{**recorded, 'vista': described_vista(config.vista)}, str(stage1_checkpoint)], 8)}"
-
-
-def described(config, later_fields: tuple[str, ...]) -> dict:
-    """A config as a run records it (JSON types). The `later_fields` came after the first runs; at
-    their defaults they are left out, so those runs keep their names and resume."""
-    description = json.loads(json.dumps(asdict(config)))
-    for name in later_fields:
-        if getattr(config, name) == getattr(type(config), name):
-            del description[name]
-    return description
 
 
 def described_stage2(config: Stage2Config) -> dict:

@@ -1,15 +1,21 @@
 """baselines/: each starts as its prior (zero ControlNet, zero LoRA), keeps the prior frozen, merges
 LoRA exactly, and trains and samples end to end on tiny data."""
 
+import math
+from dataclasses import asdict, replace
+
 import numpy as np
 import pytest
 import torch
 from helpers import DUALAE, clips
 
-from minivista.baselines.denoiser import EncoderLayer, guided_sample, masked_mse
-from minivista.baselines.lora_mdm import (LORA_MDM_PRESETS, LoRALinear, LoRAMDM, add_lora, load_lora_mdm, merge_lora, phase,
-                                          pool_reference, styled_caption, train_lora_mdm)
-from minivista.baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, SMooDi, load_smoodi, shuffle_spans, train_smoodi
+from minivista import pipeline
+from minivista.atomic_io import cache_key
+from minivista.baselines.denoiser import EncoderLayer, described_baseline, guided_sample, masked_mse, stored_config
+from minivista.baselines.lora_mdm import (LORA_MDM_PRESETS, LoRALinear, LoRAMDM, LoRAMDMConfig, add_lora, load_lora_mdm, merge_lora,
+                                          phase, pool_reference, styled_caption, train_lora_mdm)
+from minivista.baselines.smoodi import SMOODI_GUIDANCE, SMOODI_PRESETS, SMooDi, SMooDiConfig, load_smoodi, shuffle_spans, train_smoodi
+from minivista.config import get_scale
 from minivista.diffusion import X0_CLIP, DiffusionConfig, GaussianDiffusion
 from minivista.dualae import DualAE
 from minivista.guidance import Guidance
@@ -73,6 +79,42 @@ def test_the_guided_sampler_clips_x0_so_one_bad_first_step_cannot_blow_up():
 # ---------------------------------------------------------------------------------------------
 # LoRA-MDM
 # ---------------------------------------------------------------------------------------------
+
+def test_text_unit_rms_feeds_each_text_map_sqrt_dim_times_the_frozen_vector():
+    torch.manual_seed(0)
+    plain = LoRAMDM(LORA_MDM).eval()
+    unit = LoRAMDM(replace(LORA_MDM, text_unit_rms=True)).eval()
+    unit.load_state_dict(plain.state_dict())
+    x_t, t, _, valid = inputs(channels=67)
+    text = torch.randn(3, LORA_MDM.text_dim)
+    gained = plain.mdm(x_t, t, math.sqrt(LORA_MDM.text_dim) * text, valid)
+    assert torch.allclose(unit.mdm(x_t, t, text, valid), gained, atol=1e-5)
+    assert not torch.allclose(plain.mdm(x_t, t, text, valid), gained, atol=1e-3)
+    plain_smoodi = smoodi()
+    unit_smoodi = SMooDi(replace(plain_smoodi.config, text_unit_rms=True), plain_smoodi.dualae).eval()
+    unit_smoodi.load_state_dict(plain_smoodi.state_dict())
+    z_t, t, text, valid = inputs()
+    gained = plain_smoodi(z_t, t, math.sqrt(12) * text, valid)
+    assert torch.allclose(unit_smoodi(z_t, t, text, valid), gained, atol=1e-5)
+    assert not torch.allclose(plain_smoodi(z_t, t, text, valid), gained, atol=1e-3)
+
+
+def test_text_unit_rms_is_recorded_only_when_on_so_earlier_runs_keep_their_folders_and_load():
+    scale = get_scale("ci")
+    for method, config, config_class, kind in (("lora-mdm", LORA_MDM, LoRAMDMConfig, "lora_mdm"),
+                                               ("smoodi", SMOODI, SMooDiConfig, "smoodi")):
+        assert "text_unit_rms" not in described_baseline(config)
+        on = described_baseline(replace(config, text_unit_rms=True))
+        assert on.pop("text_unit_rms") is True and on == described_baseline(config)
+        as_before = {name: value for name, value in asdict(config).items() if name != "text_unit_rms"}  # what runs recorded
+        before = cache_key([as_before, str(pipeline.dualae_run_dir(scale) / "checkpoint.pt")], 8)
+        assert pipeline.baseline_run_dir(scale, method, config).name == f"{method}-{before}"
+        unit_folder = pipeline.baseline_run_dir(scale, method, replace(config, text_unit_rms=True))
+        assert unit_folder != pipeline.baseline_run_dir(scale, method, config)
+        for flag in (False, True):
+            recorded = described_baseline(replace(config, text_unit_rms=flag, prior_train=None, adaptor_train=None))
+            assert stored_config({"run_config": {kind: recorded}}, kind, config_class).text_unit_rms is flag
+
 
 def test_lora_starts_as_the_base_map_and_merges_to_the_same_outputs():
     torch.manual_seed(0)

@@ -6,8 +6,6 @@ fills both tables. What it checks is the shape and sanity of the results, not th
 """
 
 import json
-from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 import pytest

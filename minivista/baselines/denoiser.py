@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
+from ..atomic_io import described
 from ..diffusion import X0_CLIP, DiffusionConfig, GaussianDiffusion
 from ..guidance import Guidance, combine
 from ..training import TrainConfig, load_checkpoint
@@ -36,6 +37,25 @@ def sinusoid(positions: torch.Tensor, width: int) -> torch.Tensor:
     frequencies = torch.exp(-math.log(10000.0) * torch.arange(half, device=positions.device) / half)
     angles = positions.float()[:, None] * frequencies[None]
     return torch.cat([torch.cos(angles), torch.sin(angles)], dim=-1)
+
+
+def text_gain(text_dim: int, unit_rms: bool) -> float:
+    """The factor on the frozen text vector before a baseline's text map: sqrt(text_dim) under `unit_rms`.
+
+    MiniLM's vector is unit-norm (components of RMS 1/sqrt(384)), where MDM and MLD read CLIP's,
+    which is not normalised. Both priors add fixed-size codes to the text's image: MDM sums it with
+    the timestep's embedding, MLD adds the position code (norm sqrt(width / 2)). In the trained small
+    LoRA-MDM prior the text's image has norm 1.5 beside the timestep's 7.8 and the position's 8, so
+    the text barely moves the condition (docs/baselines.md). Times sqrt(text_dim), the vector's
+    components have unit RMS, the scale a Linear's default initialisation is made for.
+    """
+    return math.sqrt(text_dim) if unit_rms else 1.0
+
+
+def described_baseline(config) -> dict:
+    """A baseline's config as its runs record it; `text_unit_rms` came after the first runs and is left
+    out when off, so those runs keep their folders and resume."""
+    return described(config, ("text_unit_rms",))
 
 
 class TimestepEmbedder(nn.Module):

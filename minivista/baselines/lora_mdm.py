@@ -25,8 +25,7 @@ caption and the reference's prefix, with MDM's classifier-free guidance (2-way, 
 from __future__ import annotations
 
 import copy
-import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +37,8 @@ from ..dualae import DOWNSAMPLE
 from ..guidance import Guidance
 from ..tokens import TokenData, caption_embeddings, collate
 from ..training import TrainConfig, Trainer
-from .denoiser import (EncoderLayer, TimestepEmbedder, condition_drop, draw, drop_text, finished_state, guided_sample,
-                       masked_mse, sinusoid, stored_config, training_report, valid_positions)
+from .denoiser import (EncoderLayer, TimestepEmbedder, condition_drop, described_baseline, draw, drop_text, finished_state,
+                       guided_sample, masked_mse, sinusoid, stored_config, text_gain, training_report, valid_positions)
 
 
 @dataclass(frozen=True)
@@ -58,6 +57,7 @@ class LoRAMDMConfig:
     condition_drop: float = 0.1        # MDM's cond_mask_prob: rows trained with the null text (and no prefix)
     prior_weight: float = 1.0          # LoRA-MDM's lambda_prior_preserv
     guidance_scale: float = 2.5        # MDM's and LoRA-MDM's classifier-free guidance scale
+    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); off as results.json's runs
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1200, lr=4e-4, ema_decay=0.995))
     adaptor_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=400, lr=4e-4, ema_decay=0.99))
     batch: int = 16                    # clips per batch (content and style alike)
@@ -137,6 +137,7 @@ class MDM(nn.Module):
         self.motion_in = nn.Linear(c.feature_dim, c.width)
         self.time = TimestepEmbedder(c.width)
         self.text = nn.Linear(c.text_dim, c.width)
+        self.text_gain = text_gain(c.text_dim, c.text_unit_rms)
         self.layers = nn.ModuleList(EncoderLayer(c.width, c.heads, c.ff, c.dropout) for _ in range(c.depth))
         self.motion_out = nn.Linear(c.width, c.feature_dim)
         # The paper's adaptation: the video's projection to prefix tokens (trained with the adapters).
@@ -150,7 +151,7 @@ class MDM(nn.Module):
         """x̂_0 (B, T, F) from x_t (B, T, F), t (B,), text (B, Dt) (zeros: null), valid (B, T);
         pooled_reference (B, 2, G, D) with prefix_on (B,) where a row sees its prefix (None: no row)."""
         batch = x_t.shape[0]
-        condition = (self.time(t) + self.text(text))[:, None]                        # (B, 1, W): MDM sums them
+        condition = (self.time(t) + self.text(self.text_gain * text))[:, None]       # (B, 1, W): MDM sums them
         if pooled_reference is None:
             prefix = x_t.new_zeros(batch, 2 * self.config.segments, self.config.width)
             prefix_on = torch.zeros(batch, dtype=torch.bool, device=x_t.device)
@@ -231,7 +232,7 @@ def train_lora_mdm(config: LoRAMDMConfig, data: TokenData, features: dict, text_
     out = Path(out)
     config = replace(config, text_dim=data.content["train"][0].text.shape[1],
                      video_dim=next(iter(features.values())).shape[-1])
-    run_config = {"lora_mdm": json.loads(json.dumps(asdict(replace(config, prior_train=None, adaptor_train=None))))}
+    run_config = {"lora_mdm": described_baseline(replace(config, prior_train=None, adaptor_train=None))}
     diffusion = GaussianDiffusion(config.diffusion)
     content, style = data.content["train"], data.style["train"]
     generator = torch.Generator(device)

@@ -59,8 +59,8 @@ from ..dualae import DOWNSAMPLE, DualAE
 from ..guidance import Guidance
 from ..tokens import TokenData, collate
 from ..training import TrainConfig, Trainer
-from .denoiser import (EncoderLayer, TimestepEmbedder, condition_drop, draw, drop_text, finished_state, guided_sample,
-                       masked_mse, sinusoid, stored_config, training_report, valid_positions)
+from .denoiser import (EncoderLayer, TimestepEmbedder, condition_drop, described_baseline, draw, drop_text, finished_state,
+                       guided_sample, masked_mse, sinusoid, stored_config, text_gain, training_report, valid_positions)
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,7 @@ class SMooDiConfig:
     prior_weight: float = 1.0          # of the content prior's preservation
     s_text: float = 7.5                # SMooDi's guidance_scale
     s_style: float = 1.5               # SMooDi's guidance_scale_style
+    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); off as results.json's runs
     beta_start: float = 0.00085        # MLD's scaled-linear noise schedule: β at the first level
     beta_end: float = 0.012            # and at the last (the cosine's tiny last ᾱ broke ε-prediction here)
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500, lr=4e-4, ema_decay=0.995))
@@ -122,6 +123,7 @@ class InputHalf(nn.Module):
         self.token_in = nn.Linear(c.token_dim, c.width)
         self.time = TimestepEmbedder(c.width)
         self.text = nn.Sequential(nn.ReLU(), nn.Linear(c.text_dim, c.width))   # MLD's emb_proj
+        self.text_gain = text_gain(c.text_dim, c.text_unit_rms)
         self.blocks = nn.ModuleList(EncoderLayer(c.width, c.heads, c.ff, c.dropout) for _ in range(c.depth // 2 + 1))
 
     def sequence(self, z_t, t, text, valid, added=None):
@@ -129,7 +131,7 @@ class InputHalf(nn.Module):
         tokens = self.token_in(z_t)
         if added is not None:
             tokens = tokens + added[:, None]                                  # SMooDi: sample += style embedding
-        sequence = torch.cat([tokens, self.time(t)[:, None], self.text(text)[:, None]], dim=1)
+        sequence = torch.cat([tokens, self.time(t)[:, None], self.text(self.text_gain * text)[:, None]], dim=1)
         sequence = sequence + sinusoid(torch.arange(sequence.shape[1], device=z_t.device), self.width)
         padding = torch.cat([~valid, torch.zeros(valid.shape[0], 2, dtype=torch.bool, device=valid.device)], dim=1)
         return sequence, padding
@@ -288,7 +290,7 @@ def train_smoodi(config: SMooDiConfig, dualae: DualAE, data: TokenData, features
     out = Path(out)
     config = replace(config, token_dim=dualae.config.latent_dim, video_latent_dim=dualae.config.latent_dim,
                      text_dim=data.content["train"][0].text.shape[1])
-    run_config = {"smoodi": json.loads(json.dumps(asdict(replace(config, prior_train=None, adaptor_train=None)))),
+    run_config = {"smoodi": described_baseline(replace(config, prior_train=None, adaptor_train=None)),
                   "dualae": json.loads(json.dumps(asdict(dualae.config))), "stage1_checkpoint": str(stage1_checkpoint)}
     diffusion = mld_schedule(config)
     content, style = data.content["train"], data.style["train"]
