@@ -76,10 +76,6 @@ def test_the_guided_sampler_clips_x0_so_one_bad_first_step_cannot_blow_up():
     assert unclipped.item() > 1e4 and x.abs().max().item() <= X0_CLIP + 1e-4
 
 
-# ---------------------------------------------------------------------------------------------
-# LoRA-MDM
-# ---------------------------------------------------------------------------------------------
-
 def test_text_unit_rms_feeds_each_text_map_sqrt_dim_times_the_frozen_vector():
     torch.manual_seed(0)
     plain = LoRAMDM(LORA_MDM).eval()
@@ -115,6 +111,10 @@ def test_text_unit_rms_is_recorded_only_when_on_so_earlier_runs_keep_their_folde
             recorded = described_baseline(replace(config, text_unit_rms=flag, prior_train=None, adaptor_train=None))
             assert stored_config({"run_config": {kind: recorded}}, kind, config_class).text_unit_rms is flag
 
+
+# ---------------------------------------------------------------------------------------------
+# LoRA-MDM
+# ---------------------------------------------------------------------------------------------
 
 def test_lora_starts_as_the_base_map_and_merges_to_the_same_outputs():
     torch.manual_seed(0)
