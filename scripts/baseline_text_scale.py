@@ -1,6 +1,7 @@
 """A baseline's text path at MiniLM's unit norm and at unit RMS a component (`text_unit_rms`): its content and its style.
 
-    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N] [--seeds 3]
+    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N] [--adaptor-lr LR]
+        [--standardised-reference] [--seeds 3]
 
 1. The condition the trained prior reads: the norm of the text's image under its frozen text map
    beside the timestep's embedding and the position code, and how far apart two captions' images are.
@@ -8,6 +9,8 @@
    style named in the text and no video, as its curriculum's first phase trained them), sampled at
    `--seeds` sampling seeds with the method's own guidance: means and 95% intervals (Student's t).
 
+LoRA-MDM's `--standardised-reference` standardises the ViViT features before its prefix map
+(docs/baselines.md, "The video's prefix"; scripts/lora_mdm_reference_probe.py probes the runs).
 The baseline is trained where missing (its folder is named by its config) on the Stage 1 that
 notebook 04 reads (`pipeline.lesson_stage1`: the full one where it is built). docs/baselines.md
 reads the figures. Training seed: the scale's; sampling seeds 0 + 1000 k.
@@ -49,6 +52,9 @@ def main() -> None:
     parser.add_argument("--method", choices=["lora-mdm", "smoodi"], required=True)
     parser.add_argument("--unit-rms", action="store_true", help="train and sample with text_unit_rms on")
     parser.add_argument("--adaptor-steps", type=int, default=None, help="default: the preset's")
+    parser.add_argument("--adaptor-lr", type=float, default=None, help="the adaptor's peak learning rate; default: the preset's")
+    parser.add_argument("--standardised-reference", action="store_true",
+                        help="LoRA-MDM: the ViViT features standardised before the prefix map")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of each setting")
     args = parser.parse_args()
     scale = get_scale(args.scale)
@@ -58,9 +64,14 @@ def main() -> None:
     config = replace(pipeline.baseline_config(scale, args.method), text_unit_rms=args.unit_rms)
     if args.adaptor_steps:
         config = replace(config, adaptor_train=replace(config.adaptor_train, steps=args.adaptor_steps))
+    if args.standardised_reference:
+        config = replace(config, standardised_reference=True)
+    if args.adaptor_lr:
+        config = replace(config, adaptor_train=replace(config.adaptor_train, lr=args.adaptor_lr))
     model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1)
     print(f"{args.method} {pipeline.baseline_run_dir(scale, args.method, config, stage1).name} (text_unit_rms {args.unit_rms}, "
-          f"{config.adaptor_train.steps} adaptor steps, Stage 1 {stage1.parent.name}): trained in "
+          f"standardised_reference {getattr(config, 'standardised_reference', False)}, "
+          f"{config.adaptor_train.steps} adaptor steps at lr {config.adaptor_train.lr:g}, Stage 1 {stage1.parent.name}): trained in "
           f"{(report['prior_seconds'] + report['adaptor_seconds']) / 60:.1f} min; ready in {time.perf_counter() - start:.0f} s",
           flush=True)
     text_encoder = process_text_encoder(scale)

@@ -12,7 +12,6 @@ setting's metrics scored both ways, on the same tokens.
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np

@@ -102,7 +102,8 @@ def test_text_unit_rms_is_recorded_only_when_on_so_earlier_runs_keep_their_folde
         assert "text_unit_rms" not in described_baseline(config)
         on = described_baseline(replace(config, text_unit_rms=True))
         assert on.pop("text_unit_rms") is True and on == described_baseline(config)
-        as_before = {name: value for name, value in asdict(config).items() if name != "text_unit_rms"}  # what runs recorded
+        as_before = {name: value for name, value in asdict(config).items()   # what runs recorded before both options
+                     if name not in ("text_unit_rms", "standardised_reference")}
         before = cache_key([as_before, str(pipeline.dualae_run_dir(scale) / "checkpoint.pt")], 8)
         assert pipeline.baseline_run_dir(scale, method, config).name == f"{method}-{before}"
         unit_folder = pipeline.baseline_run_dir(scale, method, replace(config, text_unit_rms=True))
@@ -164,6 +165,43 @@ def test_pool_reference_averages_spans_and_refuses_short_references():
     assert pooled.shape == (2, 4, 3) and torch.allclose(pooled[0, 0], torch.from_numpy(features[0, :2].mean(0)))
     with pytest.raises(ValueError, match="steps >= 4"):
         pool_reference(features[:, :3], 4)
+
+
+def test_standardised_reference_takes_the_shared_offset_off_before_the_prefix_map():
+    torch.manual_seed(0)
+    plain = LoRAMDM(LORA_MDM).eval()
+    standardised = LoRAMDM(replace(LORA_MDM, standardised_reference=True)).eval()
+    standardised.load_state_dict(plain.state_dict(), strict=False)          # the same weights; its statistics unset
+    offset = 5 * torch.rand(LORA_MDM.video_dim)                             # the ViViT features: a large shared part ...
+    references = offset + 0.02 * torch.randn(6, 2, LORA_MDM.segments, LORA_MDM.video_dim)   # ... and small differences
+    standardised.mdm.standardise_references(references)
+    unit = (references - standardised.mdm.reference_mean) / standardised.mdm.reference_std
+    flat = unit.flatten(0, 2)
+    assert torch.allclose(flat.mean(0), torch.zeros(LORA_MDM.video_dim), atol=1e-4)
+    assert torch.allclose(flat.std(0), torch.ones(LORA_MDM.video_dim), atol=1e-4)
+    assert torch.allclose(standardised.mdm.prefix_tokens(references), plain.mdm.prefix_tokens(unit), atol=1e-5)
+
+    def spread(tokens):  # how far the references' prefixes are apart, over how large a prefix is
+        tokens = tokens.detach()
+        return float(tokens.std(0).mean() / tokens.abs().mean())
+    assert spread(standardised.mdm.prefix_tokens(references)) > 5 * spread(plain.mdm.prefix_tokens(references))
+
+
+def test_standardised_reference_is_recorded_only_when_on_and_its_statistics_load_back(tmp_path):
+    assert "standardised_reference" not in described_baseline(LORA_MDM)
+    assert "standardised_reference" not in described_baseline(SMOODI)
+    config = replace(LORA_MDM, standardised_reference=True)
+    assert described_baseline(config)["standardised_reference"] is True
+    assert pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm", config) != pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm")
+    data = token_data()
+    features = video_features(data)
+    model, _ = train_lora_mdm(config, data, features, HashEncoder(dim=12), tmp_path / "text", tmp_path / "run")
+    pooled = torch.stack([pool_reference(features[clip.id], config.segments) for clip in data.style["train"]])
+    assert torch.allclose(model.mdm.reference_mean, pooled.flatten(0, 2).mean(0), atol=1e-6)
+    loaded = load_lora_mdm(tmp_path / "run" / "adaptor.pt")
+    assert loaded.config.standardised_reference
+    assert torch.equal(loaded.mdm.reference_mean, model.mdm.reference_mean)
+    assert torch.equal(loaded.mdm.reference_std, model.mdm.reference_std)
 
 
 def test_the_curriculum_goes_text_then_mixed_then_video():

@@ -53,9 +53,10 @@ def text_gain(text_dim: int, unit_rms: bool) -> float:
 
 
 def described_baseline(config) -> dict:
-    """A baseline's config as its runs record it; `text_unit_rms` came after the first runs and is left
-    out when off, so those runs keep their folders and resume."""
-    return described(config, ("text_unit_rms",))
+    """A baseline's config as its runs record it; `text_unit_rms` (both) and `standardised_reference`
+    (LoRA-MDM) came after the first runs and are left out when off, so those runs keep their folders
+    and resume."""
+    return described(config, tuple(name for name in ("text_unit_rms", "standardised_reference") if hasattr(config, name)))
 
 
 class TimestepEmbedder(nn.Module):

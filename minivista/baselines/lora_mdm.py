@@ -20,6 +20,11 @@ does not learn to ignore the video: the original method named the style in the t
 Chicken style", phase 1, text only), then the style comes from the text or from the video
 prefix (phase 2, mixed, half each), then from the video alone (phase 3). Sampling gives the plain
 caption and the reference's prefix, with MDM's classifier-free guidance (2-way, s = 2.5).
+
+Our frozen ViViT's features are nearly all one offset shared by every clip, so a prefix map fed them
+raw hands the denoiser almost the same tokens whatever the reference; `standardised_reference`
+(off in the committed runs) standardises each dimension by the style training set's statistics
+first, as the DualAE's video branch does (docs/baselines.md, "The video's prefix").
 """
 
 from __future__ import annotations
@@ -58,6 +63,7 @@ class LoRAMDMConfig:
     prior_weight: float = 1.0          # LoRA-MDM's lambda_prior_preserv
     guidance_scale: float = 2.5        # MDM's and LoRA-MDM's classifier-free guidance scale
     text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); off as results.json's runs
+    standardised_reference: bool = False  # the ViViT features standardised per dimension before the prefix map; off as results.json's runs
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1200, lr=4e-4, ema_decay=0.995))
     adaptor_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=400, lr=4e-4, ema_decay=0.99))
     batch: int = 16                    # clips per batch (content and style alike)
@@ -143,8 +149,22 @@ class MDM(nn.Module):
         # The paper's adaptation: the video's projection to prefix tokens (trained with the adapters).
         self.prefix = nn.Sequential(nn.Linear(c.video_dim, c.width), nn.SiLU(), nn.Linear(c.width, c.width))
         self.prefix_embedding = nn.Parameter(0.02 * torch.randn(2 * c.segments, c.width))  # which view, which span
+        if c.standardised_reference:  # the style training set's statistics, set by `standardise_references`
+            self.register_buffer("reference_mean", torch.zeros(c.video_dim))
+            self.register_buffer("reference_std", torch.ones(c.video_dim))
+
+    def standardise_references(self, pooled_references):                   # (N, 2, G, D)
+        """Keep the per-dimension mean and std of the training references. The frozen ViViT's features
+        are almost all a shared offset (99.85% of their second moment at the small scale; the styles
+        differ in the rest, docs/baselines.md), so a Linear fed them raw gives nearly one prefix for
+        every reference."""
+        flat = pooled_references.flatten(0, 2)                            # (N * 2G, D)
+        self.reference_mean.copy_(flat.mean(0))
+        self.reference_std.copy_(flat.std(0).clamp(min=1e-6))
 
     def prefix_tokens(self, pooled_reference):                             # (B, 2, G, D) -> (B, 2G, W)
+        if self.config.standardised_reference:
+            pooled_reference = (pooled_reference - self.reference_mean) / self.reference_std
         return self.prefix(pooled_reference.flatten(1, 2)) + self.prefix_embedding
 
     def forward(self, x_t, t, text, valid, pooled_reference=None, prefix_on=None):
@@ -253,6 +273,8 @@ def train_lora_mdm(config: LoRAMDMConfig, data: TokenData, features: dict, text_
 
     model.add_adapters()
     pooled = {clip.id: pool_reference(features[clip.id], config.segments) for clip in style}
+    if config.standardised_reference:
+        model.mdm.standardise_references(torch.stack(list(pooled.values())).to(device))
     styled_texts = {(clip.id, k): styled_caption(caption, data.styles[clip.style])
                     for clip in style for k, caption in enumerate(clip.captions)}
     styled_vectors = caption_embeddings(text_encoder, list(styled_texts.values()), Path(text_cache))
