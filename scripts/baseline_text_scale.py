@@ -1,7 +1,7 @@
 """A baseline's text path at MiniLM's unit norm and at unit RMS a component (`text_unit_rms`): its content and its style.
 
     python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N] [--adaptor-lr LR]
-        [--standardised-reference] [--seeds 3]
+        [--standardised-reference] [--train-seed K] [--seeds 3]
 
 1. The condition the trained prior reads: the norm of the text's image under its frozen text map
    beside the timestep's embedding and the position code, and how far apart two captions' images are.
@@ -13,7 +13,7 @@ LoRA-MDM's `--standardised-reference` standardises the ViViT features before its
 (docs/baselines.md, "The video's prefix"; scripts/lora_mdm_reference_probe.py probes the runs).
 The baseline is trained where missing (its folder is named by its config) on the Stage 1 that
 notebook 04 reads (`pipeline.lesson_stage1`: the full one where it is built). docs/baselines.md
-reads the figures. Training seed: the scale's; sampling seeds 0 + 1000 k.
+reads the figures. Training seed: the scale's (or `--train-seed`); sampling seeds 0 + 1000 k.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ import torch
 
 from minivista import pipeline
 from minivista.baselines.denoiser import sinusoid
-from minivista.baselines.lora_mdm import styled_caption
+from minivista.baselines.lora_mdm import styled_caption, train_lora_mdm
+from minivista.baselines.smoodi import train_smoodi
 from minivista.config import get_scale
 from minivista.evaluation_protocol import sample_setting, summarise
 from minivista.reproduce import data_and_settings, prepared_data, process_evaluators, process_text_encoder
@@ -46,6 +47,14 @@ def condition_scales(model, method: str, texts: list[str], text_encoder) -> str:
             f"timestep embedding norm {timesteps.mean():.3f} (t = 0..950); position code norm {position:.3f}")
 
 
+def train_at_seed(scale, method: str, config, data, stage1, out, seed: int):
+    """The baseline trained (or loaded) as `pipeline.baseline` trains it, at another training seed."""
+    dualae_model, clip_features = pipeline.dualae(scale, "cpu", checkpoint=stage1)
+    if method == "smoodi":
+        return train_smoodi(config, dualae_model, data, clip_features, out, stage1, seed)
+    return train_lora_mdm(config, data, clip_features, pipeline.text_encoder(scale), pipeline.artifact_dir(scale) / "text", out, seed)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scale", default="small")
@@ -55,6 +64,8 @@ def main() -> None:
     parser.add_argument("--adaptor-lr", type=float, default=None, help="the adaptor's peak learning rate; default: the preset's")
     parser.add_argument("--standardised-reference", action="store_true",
                         help="LoRA-MDM: the ViViT features standardised before the prefix map")
+    parser.add_argument("--train-seed", type=int, default=None,
+                        help="train the prior and adaptor at this seed instead of the scale's, into RUN-train-seedK")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of each setting")
     args = parser.parse_args()
     scale = get_scale(args.scale)
@@ -68,8 +79,13 @@ def main() -> None:
         config = replace(config, standardised_reference=True)
     if args.adaptor_lr:
         config = replace(config, adaptor_train=replace(config.adaptor_train, lr=args.adaptor_lr))
-    model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1)
-    print(f"{args.method} {pipeline.baseline_run_dir(scale, args.method, config, stage1).name} (text_unit_rms {args.unit_rms}, "
+    run = pipeline.baseline_run_dir(scale, args.method, config, stage1)
+    if args.train_seed is None:
+        model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1)
+    else:
+        run = run.with_name(f"{run.name}-train-seed{args.train_seed}")
+        model, report = train_at_seed(scale, args.method, config, data, stage1, run, args.train_seed)
+    print(f"{args.method} {run.name} (text_unit_rms {args.unit_rms}, "
           f"standardised_reference {getattr(config, 'standardised_reference', False)}, "
           f"{config.adaptor_train.steps} adaptor steps at lr {config.adaptor_train.lr:g}, Stage 1 {stage1.parent.name}): trained in "
           f"{(report['prior_seconds'] + report['adaptor_seconds']) / 60:.1f} min; ready in {time.perf_counter() - start:.0f} s",
