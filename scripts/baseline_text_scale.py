@@ -1,6 +1,6 @@
 """A baseline's text path at MiniLM's unit norm and at unit RMS a component (`text_unit_rms`): its content and its style.
 
-    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N] [--adaptor-lr LR]
+    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N]
         [--standardised-reference] [--train-seed K] [--seeds 3]
 
 1. The condition the trained prior reads: the norm of the text's image under its frozen text map
@@ -61,13 +61,14 @@ def main() -> None:
     parser.add_argument("--method", choices=["lora-mdm", "smoodi"], required=True)
     parser.add_argument("--unit-rms", action="store_true", help="train and sample with text_unit_rms on")
     parser.add_argument("--adaptor-steps", type=int, default=None, help="default: the preset's")
-    parser.add_argument("--adaptor-lr", type=float, default=None, help="the adaptor's peak learning rate; default: the preset's")
     parser.add_argument("--standardised-reference", action="store_true",
                         help="LoRA-MDM: the ViViT features standardised before the prefix map")
     parser.add_argument("--train-seed", type=int, default=None,
                         help="train the prior and adaptor at this seed instead of the scale's, into RUN-train-seedK")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of each setting")
     args = parser.parse_args()
+    if args.standardised_reference and args.method != "lora-mdm":
+        parser.error("--standardised-reference is LoRA-MDM's option (SMooDi reads the DualAE's video latents, whose encoder standardises the features)")
     scale = get_scale(args.scale)
     start = time.perf_counter()
     stage1 = pipeline.lesson_stage1(scale)
@@ -77,8 +78,6 @@ def main() -> None:
         config = replace(config, adaptor_train=replace(config.adaptor_train, steps=args.adaptor_steps))
     if args.standardised_reference:
         config = replace(config, standardised_reference=True)
-    if args.adaptor_lr:
-        config = replace(config, adaptor_train=replace(config.adaptor_train, lr=args.adaptor_lr))
     run = pipeline.baseline_run_dir(scale, args.method, config, stage1)
     if args.train_seed is None:
         model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1)
@@ -87,7 +86,7 @@ def main() -> None:
         model, report = train_at_seed(scale, args.method, config, data, stage1, run, args.train_seed)
     print(f"{args.method} {run.name} (text_unit_rms {args.unit_rms}, "
           f"standardised_reference {getattr(config, 'standardised_reference', False)}, "
-          f"{config.adaptor_train.steps} adaptor steps at lr {config.adaptor_train.lr:g}, Stage 1 {stage1.parent.name}): trained in "
+          f"{config.adaptor_train.steps} adaptor steps, Stage 1 {stage1.parent.name}): trained in "
           f"{(report['prior_seconds'] + report['adaptor_seconds']) / 60:.1f} min; ready in {time.perf_counter() - start:.0f} s",
           flush=True)
     text_encoder = process_text_encoder(scale)
