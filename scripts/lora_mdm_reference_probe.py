@@ -31,15 +31,14 @@ from minivista.reproduce import prepared_data
 from minivista.tokens import collate
 
 NOISE_DRAWS = 6
-SEGMENTS = 4   # the preset's prefix spans a view
 
 
-def feature_statistics(train, test, features) -> str:
+def feature_statistics(train, test, features, segments: int) -> str:
     def matrix(clips):
-        return np.stack([pool_reference(features[c.id], SEGMENTS).flatten().numpy() for c in clips]), np.array([c.style for c in clips])
+        return np.stack([pool_reference(features[c.id], segments).flatten().numpy() for c in clips]), np.array([c.style for c in clips])
     train_x, train_style = matrix(train)
     test_x, test_style = matrix(test)
-    mean, spread = train_x.mean(0), train_x.std(0)
+    mean = train_x.mean(0)
     offset_share = float((mean ** 2).sum() / (train_x ** 2).sum(1).mean())
     styles = np.unique(train_style)
     between = sum((train_style == s).sum() * ((train_x[train_style == s].mean(0) - mean) ** 2).sum() for s in styles)
@@ -48,9 +47,12 @@ def feature_statistics(train, test, features) -> str:
     def nearest_mean_accuracy(a, b):
         centres = np.stack([a[train_style == s].mean(0) for s in styles])
         return float((styles[((b[:, None] - centres[None]) ** 2).sum(-1).argmin(1)] == test_style).mean())
-    standardise = lambda x: (x - mean) / np.maximum(spread, 1e-6)  # noqa: E731
+    # as `standardised_reference` does: one mean and std a feature dimension, over clips, views and spans
+    by_dimension = train_x.reshape(-1, features[train[0].id].shape[-1])
+    standardise = lambda x: ((x.reshape(len(x), -1, by_dimension.shape[1]) - by_dimension.mean(0))  # noqa: E731
+                             / np.maximum(by_dimension.std(0), 1e-6)).reshape(len(x), -1)
     return (f"pooled references {train_x.shape}: the shared offset holds {offset_share:.4f} of the second moment "
-            f"(mean |component| {np.abs(mean).mean():.3f}, spread {spread.mean():.4f}); between the styles' means "
+            f"(mean |component| {np.abs(mean).mean():.3f}, spread {train_x.std(0).mean():.4f}); between the styles' means "
             f"{between_share:.3f} of the spread; nearest style mean names the test style at "
             f"{nearest_mean_accuracy(train_x, test_x):.3f} raw, {nearest_mean_accuracy(standardise(train_x), standardise(test_x)):.3f} "
             f"standardised (chance {1 / len(styles):.3f})")
@@ -95,7 +97,8 @@ def main() -> None:
     stage1 = pipeline.lesson_stage1(scale)
     data = prepared_data(scale, stage1, "cpu")
     _, features = pipeline.dualae(scale, "cpu", checkpoint=stage1)
-    print(feature_statistics(data.style["train"], data.style["test"], features), flush=True)
+    segments = pipeline.baseline_config(scale, "lora-mdm").segments
+    print(feature_statistics(data.style["train"], data.style["test"], features, segments), flush=True)
     for run in args.runs:
         checkpoint = pipeline.artifact_dir(scale) / "runs" / run / "adaptor.pt"
         losses = reference_losses(load_lora_mdm(checkpoint), data.style["test"], features)
