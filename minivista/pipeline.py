@@ -151,11 +151,13 @@ def baseline_guidance(method: str) -> Guidance:
             "lora-mdm": Guidance("2way", lora_mdm.guidance_scale, 0.0)}[method]
 
 
-def baseline_run_dir(scale: Scale, method: str, config=None, stage1: Path | None = None) -> Path:
-    """A baseline's folder, named by its config and the Stage 1 checkpoint whose tokens (and video latents) it reads."""
+def baseline_run_dir(scale: Scale, method: str, config=None, stage1: Path | None = None, seed: int | None = None) -> Path:
+    """A baseline's folder, named by its config and the Stage 1 checkpoint whose tokens (and video latents) it
+    reads; a training seed other than the scale's adds `-train-seedK`."""
     config = config or baseline_config(scale, method)
     stage1 = stage1 or dualae_run_dir(scale) / "checkpoint.pt"
-    return artifact_dir(scale) / "runs" / f"{method}-{cache_key([described_baseline(config), str(stage1)], 8)}"
+    name = f"{method}-{cache_key([described_baseline(config), str(stage1)], 8)}"
+    return artifact_dir(scale) / "runs" / (name if seed is None or seed == scale.seed else f"{name}-train-seed{seed}")
 
 
 def vista_run_dir(scale: Scale, name: str = "vista", config: Stage2Config | None = None, stage1: Path | None = None) -> Path:
@@ -425,20 +427,22 @@ def variant_runs(scale: Scale, variant: str, device: str = "cpu", progress: bool
 
 
 def baseline(scale: Scale, method: str, device: str = "cpu", progress: bool = False, data: TokenData | None = None,
-             config=None, stage1_checkpoint: Path | None = None):
+             config=None, stage1_checkpoint: Path | None = None, seed: int | None = None):
     """A baseline trained (or resumed, or loaded when finished) on a DualAE's tokens (the scale's, or the
     checkpoint `stage1_checkpoint`, as a notebook's cold start passes `lesson_stage1`), the captions and
-    the frozen video features, as VISTA is: (model, tokens, report). `data` must be that DualAE's tokens."""
+    the frozen video features, as VISTA is: (model, tokens, report). `data` must be that DualAE's tokens;
+    `seed` trains at another seed than the scale's (its own folder, `baseline_run_dir`)."""
     config = config or baseline_config(scale, method)
+    seed = scale.seed if seed is None else seed
     stage1_checkpoint = Path(stage1_checkpoint or dualae_run_dir(scale) / "checkpoint.pt")
     dualae_model, clip_features = dualae(scale, device, progress, stage1_checkpoint)
     encoder = text_encoder(scale)
     data = data or tokens(scale, dualae_model, clip_features, encoder)
-    out = baseline_run_dir(scale, method, config, stage1_checkpoint)
+    out = baseline_run_dir(scale, method, config, stage1_checkpoint, seed)
     if method == "smoodi":
-        model, report = train_smoodi(config, dualae_model, data, clip_features, out, stage1_checkpoint, scale.seed, device, progress)
+        model, report = train_smoodi(config, dualae_model, data, clip_features, out, stage1_checkpoint, seed, device, progress)
     else:
-        model, report = train_lora_mdm(config, data, clip_features, encoder, artifact_dir(scale) / "text", out, scale.seed, device,
+        model, report = train_lora_mdm(config, data, clip_features, encoder, artifact_dir(scale) / "text", out, seed, device,
                                        progress)
     return model, data, report
 

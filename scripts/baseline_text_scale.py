@@ -1,7 +1,10 @@
 """A baseline's text path at MiniLM's unit norm and at unit RMS a component (`text_unit_rms`): its content and its style.
 
-    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--unit-rms] [--adaptor-steps N]
-        [--standardised-reference] [--train-seed K] [--seeds 3]
+    python scripts/baseline_text_scale.py --scale small --method lora-mdm|smoodi [--[no-]unit-rms] [--adaptor-steps N]
+        [--[no-]standardised-reference] [--train-seed K] [--seeds 3]
+
+Each option defaults to the preset's (since 2026-12-25 both on, and LoRA-MDM's 800 adaptor steps; the
+runs of docs/baselines.md before that day read the preset of their day: both off, 400 steps).
 
 1. The condition the trained prior reads: the norm of the text's image under its frozen text map
    beside the timestep's embedding and the position code, and how far apart two captions' images are.
@@ -28,8 +31,7 @@ import torch
 
 from minivista import pipeline
 from minivista.baselines.denoiser import sinusoid
-from minivista.baselines.lora_mdm import styled_caption, train_lora_mdm
-from minivista.baselines.smoodi import train_smoodi
+from minivista.baselines.lora_mdm import styled_caption
 from minivista.config import get_scale
 from minivista.evaluation_protocol import sample_setting, summarise
 from minivista.reproduce import data_and_settings, prepared_data, process_evaluators, process_text_encoder
@@ -47,44 +49,35 @@ def condition_scales(model, method: str, texts: list[str], text_encoder) -> str:
             f"timestep embedding norm {timesteps.mean():.3f} (t = 0..950); position code norm {position:.3f}")
 
 
-def train_at_seed(scale, method: str, config, data, stage1, out, seed: int):
-    """The baseline trained (or loaded) as `pipeline.baseline` trains it, at another training seed."""
-    dualae_model, clip_features = pipeline.dualae(scale, "cpu", checkpoint=stage1)
-    if method == "smoodi":
-        return train_smoodi(config, dualae_model, data, clip_features, out, stage1, seed)
-    return train_lora_mdm(config, data, clip_features, pipeline.text_encoder(scale), pipeline.artifact_dir(scale) / "text", out, seed)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scale", default="small")
     parser.add_argument("--method", choices=["lora-mdm", "smoodi"], required=True)
-    parser.add_argument("--unit-rms", action="store_true", help="train and sample with text_unit_rms on")
+    parser.add_argument("--unit-rms", action=argparse.BooleanOptionalAction, default=None,
+                        help="train and sample with text_unit_rms on (off); default: the preset's")
     parser.add_argument("--adaptor-steps", type=int, default=None, help="default: the preset's")
-    parser.add_argument("--standardised-reference", action="store_true",
-                        help="LoRA-MDM: the ViViT features standardised before the prefix map")
+    parser.add_argument("--standardised-reference", action=argparse.BooleanOptionalAction, default=None,
+                        help="LoRA-MDM: the ViViT features standardised before the prefix map (or raw); default: the preset's")
     parser.add_argument("--train-seed", type=int, default=None,
                         help="train the prior and adaptor at this seed instead of the scale's, into RUN-train-seedK")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of each setting")
     args = parser.parse_args()
-    if args.standardised_reference and args.method != "lora-mdm":
+    if args.standardised_reference is not None and args.method != "lora-mdm":
         parser.error("--standardised-reference is LoRA-MDM's option (SMooDi reads the DualAE's video latents, whose encoder standardises the features)")
     scale = get_scale(args.scale)
     start = time.perf_counter()
     stage1 = pipeline.lesson_stage1(scale)
     data = prepared_data(scale, stage1, "cpu")
-    config = replace(pipeline.baseline_config(scale, args.method), text_unit_rms=args.unit_rms)
+    config = pipeline.baseline_config(scale, args.method)
+    if args.unit_rms is not None:
+        config = replace(config, text_unit_rms=args.unit_rms)
     if args.adaptor_steps:
         config = replace(config, adaptor_train=replace(config.adaptor_train, steps=args.adaptor_steps))
-    if args.standardised_reference:
-        config = replace(config, standardised_reference=True)
-    run = pipeline.baseline_run_dir(scale, args.method, config, stage1)
-    if args.train_seed is None:
-        model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1)
-    else:
-        run = run.with_name(f"{run.name}-train-seed{args.train_seed}")
-        model, report = train_at_seed(scale, args.method, config, data, stage1, run, args.train_seed)
-    print(f"{args.method} {run.name} (text_unit_rms {args.unit_rms}, "
+    if args.standardised_reference is not None:
+        config = replace(config, standardised_reference=args.standardised_reference)
+    run = pipeline.baseline_run_dir(scale, args.method, config, stage1, args.train_seed)
+    model, _, report = pipeline.baseline(scale, args.method, data=data, config=config, stage1_checkpoint=stage1, seed=args.train_seed)
+    print(f"{args.method} {run.name} (text_unit_rms {config.text_unit_rms}, "
           f"standardised_reference {getattr(config, 'standardised_reference', False)}, "
           f"{config.adaptor_train.steps} adaptor steps, Stage 1 {stage1.parent.name}): trained in "
           f"{(report['prior_seconds'] + report['adaptor_seconds']) / 60:.1f} min; ready in {time.perf_counter() - start:.0f} s",

@@ -78,17 +78,18 @@ def test_the_guided_sampler_clips_x0_so_one_bad_first_step_cannot_blow_up():
 
 def test_text_unit_rms_feeds_each_text_map_sqrt_dim_times_the_frozen_vector():
     torch.manual_seed(0)
-    plain = LoRAMDM(LORA_MDM).eval()
-    unit = LoRAMDM(replace(LORA_MDM, text_unit_rms=True)).eval()
+    assert LORA_MDM.text_unit_rms and SMOODI.text_unit_rms    # the presets' choice
+    plain = LoRAMDM(replace(LORA_MDM, text_unit_rms=False)).eval()
+    unit = LoRAMDM(LORA_MDM).eval()
     unit.load_state_dict(plain.state_dict())
     x_t, t, _, valid = inputs(channels=67)
     text = torch.randn(3, LORA_MDM.text_dim)
     gained = plain.mdm(x_t, t, math.sqrt(LORA_MDM.text_dim) * text, valid)
     assert torch.allclose(unit.mdm(x_t, t, text, valid), gained, atol=1e-5)
     assert not torch.allclose(plain.mdm(x_t, t, text, valid), gained, atol=1e-3)
-    plain_smoodi = smoodi()
-    unit_smoodi = SMooDi(replace(plain_smoodi.config, text_unit_rms=True), plain_smoodi.dualae).eval()
-    unit_smoodi.load_state_dict(plain_smoodi.state_dict())
+    unit_smoodi = smoodi()
+    plain_smoodi = SMooDi(replace(unit_smoodi.config, text_unit_rms=False), unit_smoodi.dualae).eval()
+    plain_smoodi.load_state_dict(unit_smoodi.state_dict())
     z_t, t, text, valid = inputs()
     gained = plain_smoodi(z_t, t, math.sqrt(12) * text, valid)
     assert torch.allclose(unit_smoodi(z_t, t, text, valid), gained, atol=1e-5)
@@ -97,8 +98,9 @@ def test_text_unit_rms_feeds_each_text_map_sqrt_dim_times_the_frozen_vector():
 
 def test_text_unit_rms_is_recorded_only_when_on_so_earlier_runs_keep_their_folders_and_load():
     scale = get_scale("ci")
-    for method, config, config_class, kind in (("lora-mdm", LORA_MDM, LoRAMDMConfig, "lora_mdm"),
+    for method, preset, config_class, kind in (("lora-mdm", LORA_MDM, LoRAMDMConfig, "lora_mdm"),
                                                ("smoodi", SMOODI, SMooDiConfig, "smoodi")):
+        config = replace(preset, text_unit_rms=False, **{"standardised_reference": False} if kind == "lora_mdm" else {})
         assert "text_unit_rms" not in described_baseline(config)
         on = described_baseline(replace(config, text_unit_rms=True))
         assert on.pop("text_unit_rms") is True and on == described_baseline(config)
@@ -108,6 +110,11 @@ def test_text_unit_rms_is_recorded_only_when_on_so_earlier_runs_keep_their_folde
         assert pipeline.baseline_run_dir(scale, method, config).name == f"{method}-{before}"
         unit_folder = pipeline.baseline_run_dir(scale, method, replace(config, text_unit_rms=True))
         assert unit_folder != pipeline.baseline_run_dir(scale, method, config)
+        assert pipeline.baseline_run_dir(scale, method) == pipeline.baseline_run_dir(scale, method, preset) != \
+            pipeline.baseline_run_dir(scale, method, config)
+        default = pipeline.baseline_run_dir(scale, method)     # another training seed trains into a folder of its own
+        assert pipeline.baseline_run_dir(scale, method, seed=scale.seed) == default
+        assert pipeline.baseline_run_dir(scale, method, seed=scale.seed + 1).name == f"{default.name}-train-seed{scale.seed + 1}"
         for flag in (False, True):
             recorded = described_baseline(replace(config, text_unit_rms=flag, prior_train=None, adaptor_train=None))
             assert stored_config({"run_config": {kind: recorded}}, kind, config_class).text_unit_rms is flag
@@ -169,8 +176,9 @@ def test_pool_reference_averages_spans_and_refuses_short_references():
 
 def test_standardised_reference_takes_the_shared_offset_off_before_the_prefix_map():
     torch.manual_seed(0)
-    plain = LoRAMDM(LORA_MDM).eval()
-    standardised = LoRAMDM(replace(LORA_MDM, standardised_reference=True)).eval()
+    assert LORA_MDM.standardised_reference                   # the presets' choice
+    plain = LoRAMDM(replace(LORA_MDM, standardised_reference=False)).eval()
+    standardised = LoRAMDM(LORA_MDM).eval()
     standardised.load_state_dict(plain.state_dict(), strict=False)          # the same weights; its statistics unset
     offset = 5 * torch.rand(LORA_MDM.video_dim)                             # the ViViT features: a large shared part ...
     references = offset + 0.02 * torch.randn(6, 2, LORA_MDM.segments, LORA_MDM.video_dim)   # ... and small differences
@@ -188,11 +196,12 @@ def test_standardised_reference_takes_the_shared_offset_off_before_the_prefix_ma
 
 
 def test_standardised_reference_is_recorded_only_when_on_and_its_statistics_load_back(tmp_path):
-    assert "standardised_reference" not in described_baseline(LORA_MDM)
+    raw = replace(LORA_MDM, standardised_reference=False)
+    assert "standardised_reference" not in described_baseline(raw)
     assert "standardised_reference" not in described_baseline(SMOODI)
-    config = replace(LORA_MDM, standardised_reference=True)
+    config = LORA_MDM
     assert described_baseline(config)["standardised_reference"] is True
-    assert pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm", config) != pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm")
+    assert pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm", raw) != pipeline.baseline_run_dir(get_scale("ci"), "lora-mdm")
     data = token_data()
     features = video_features(data)
     model, _ = train_lora_mdm(config, data, features, HashEncoder(dim=12), tmp_path / "text", tmp_path / "run")
@@ -219,7 +228,7 @@ def test_lora_mdm_trains_keeps_its_prior_frozen_and_samples(tmp_path):
         key = name if name in state else name.replace("attention.query.", "attention.query.base.").replace(
             "attention.key.", "attention.key.base.").replace("attention.value.", "attention.value.base.").replace(
             "attention.out.", "attention.out.base.")
-        if not name.startswith("prefix"):
+        if not name.startswith(("prefix", "reference_")):  # the prefix map and its input's statistics are the adaptor's
             assert torch.equal(state[key], value), name
     assert any(not torch.equal(state[n], prior[n]) for n in prior if n.startswith("prefix"))  # the projection trained
     assert report["trainable_adaptor_parameters"] > 0

@@ -23,8 +23,8 @@ caption and the reference's prefix, with MDM's classifier-free guidance (2-way, 
 
 Our frozen ViViT's features are nearly all one offset shared by every clip, so a prefix map fed them
 raw hands the denoiser almost the same tokens whatever the reference; `standardised_reference`
-(off in the committed runs) standardises each dimension by the style training set's statistics
-first, as the DualAE's video branch does (docs/baselines.md, "The video's prefix").
+(on in the presets) standardises each dimension by the style training set's statistics first, as
+the DualAE's video branch does (docs/baselines.md, "The video's prefix").
 """
 
 from __future__ import annotations
@@ -62,20 +62,23 @@ class LoRAMDMConfig:
     condition_drop: float = 0.1        # MDM's cond_mask_prob: rows trained with the null text (and no prefix)
     prior_weight: float = 1.0          # LoRA-MDM's lambda_prior_preserv
     guidance_scale: float = 2.5        # MDM's and LoRA-MDM's classifier-free guidance scale
-    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); off as results.json's runs
-    standardised_reference: bool = False  # the ViViT features standardised per dimension before the prefix map; off as results.json's runs
+    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); on in the presets, off as the first runs
+    standardised_reference: bool = False  # the ViViT features standardised per dimension before the prefix map; likewise
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1200, lr=4e-4, ema_decay=0.995))
     adaptor_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=400, lr=4e-4, ema_decay=0.99))
     batch: int = 16                    # clips per batch (content and style alike)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
 
 
+# Both options on (docs/baselines.md, "The text vector's magnitude" and "The video's prefix"); 800
+# adaptor steps, where styled SRA had risen to what 1600 gave (33.0 and 33.3%) in 8.7 min, not 13.2.
 LORA_MDM_PRESETS = {
-    "ci": LoRAMDMConfig(width=32, depth=2, heads=2, ff=64, batch=8,
+    "ci": LoRAMDMConfig(width=32, depth=2, heads=2, ff=64, batch=8, text_unit_rms=True, standardised_reference=True,
                         prior_train=TrainConfig(steps=30, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                         adaptor_train=TrainConfig(steps=30, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                         diffusion=DiffusionConfig(sample_steps=10)),
-    "small": LoRAMDMConfig(),
+    "small": LoRAMDMConfig(text_unit_rms=True, standardised_reference=True,
+                           adaptor_train=TrainConfig(steps=800, lr=4e-4, ema_decay=0.99)),
 }
 
 

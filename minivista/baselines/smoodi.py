@@ -80,7 +80,7 @@ class SMooDiConfig:
     prior_weight: float = 1.0          # of the content prior's preservation
     s_text: float = 7.5                # SMooDi's guidance_scale
     s_style: float = 1.5               # SMooDi's guidance_scale_style
-    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); off as results.json's runs
+    text_unit_rms: bool = False        # the text vector times sqrt(text_dim) (denoiser.text_gain); on in the presets, off as the first runs
     beta_start: float = 0.00085        # MLD's scaled-linear noise schedule: β at the first level
     beta_end: float = 0.012            # and at the last (the cosine's tiny last ᾱ broke ε-prediction here)
     prior_train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500, lr=4e-4, ema_decay=0.995))
@@ -94,11 +94,11 @@ class SMooDiConfig:
 
 
 SMOODI_PRESETS = {
-    "ci": SMooDiConfig(width=32, depth=3, heads=2, ff=64, style_depth=1, batch=8,
+    "ci": SMooDiConfig(width=32, depth=3, heads=2, ff=64, style_depth=1, batch=8, text_unit_rms=True,
                        prior_train=TrainConfig(steps=30, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        adaptor_train=TrainConfig(steps=30, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        diffusion=DiffusionConfig(sample_steps=10)),
-    "small": SMooDiConfig(),
+    "small": SMooDiConfig(text_unit_rms=True),   # docs/baselines.md, "The text vector's magnitude"
 }
 
 SMOODI_GUIDANCE = "3way-text-first"
