@@ -309,15 +309,15 @@ def style_scales(text: str) -> list[float]:
 
 
 VARIANT_HELP = {
-    "randomise": ("Stage 1 with domain randomisation (each training clip filmed twice more, as a video file's path shifts it) "
-                  "and view dropout, for references unlike the renders (docs/in_the_wild.md)"),
+    "paper-stage1": ("Stage 1 as the paper trains it: the clean renders alone, both views always, without the default's "
+                     "domain randomisation and view dropout (docs/in_the_wild.md)"),
     "contrastive": "Stage 1 with the paper's proposed contrastive style objective in place of classification (docs/in_the_wild.md)",
 }
-VARIANT_OF_FLAG = {"randomise": "randomised", "contrastive": "contrastive"}   # flag -> pipeline.STAGE1_VARIANTS key
+VARIANT_OF_FLAG = {"paper_stage1": "paper", "contrastive": "contrastive"}   # argparse dest -> pipeline.STAGE1_VARIANTS key
 
 
 def add_variant_flags(command, then: str = "") -> None:
-    """--randomise | --contrastive: a Stage 1 variant of pipeline.STAGE1_VARIANTS (`then`: what follows from it)."""
+    """--paper-stage1 | --contrastive: a Stage 1 variant of pipeline.STAGE1_VARIANTS (`then`: what follows from it)."""
     flags = command.add_mutually_exclusive_group()
     for flag, text in VARIANT_HELP.items():
         flags.add_argument(f"--{flag}", action="store_true", help=text + then)

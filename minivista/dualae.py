@@ -206,6 +206,21 @@ class DualAE(nn.Module):
     def decode(self, latent):
         return self.decoder(latent)
 
+    def decode_each(self, latent, lengths) -> list:
+        """Each of a padded batch (B, C, L) decoded alone at its own length n_b: [(4 n_b, 67)].
+
+        The decoder's convolutions see about 100 frames, so decoding the padded batch at once would
+        let a motion's last frames read the padding past its end, and so depend on which longer
+        prompts share its batch (docs/content_style.md §15). Sequences of one length share a call.
+        """
+        lengths = [int(n) for n in lengths]
+        out: list = [None] * len(lengths)
+        for n in sorted(set(lengths)):
+            same = [b for b, m in enumerate(lengths) if m == n]
+            for b, motion in zip(same, self.decode(latent[same, :, :n])):   # (len(same), 4n, 67)
+                out[b] = motion
+        return out
+
     def pool(self, video_latent):
         """Temporal pooling of (B, C, S): concat(mean, std) keeps how the latent varies in time."""
         mean = video_latent.mean(dim=-1)

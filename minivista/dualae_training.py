@@ -36,17 +36,24 @@ class Stage1Config:
     # so 40-frame crops alone teach them only positions near a sequence's edge: decoding a whole
     # clip then overshoots the root's speed by 16%. Long crops come from clips that long.
     crop_frames: tuple = (40, 96)
-    # Domain randomisation (domain_randomisation.py; off in the paper's recipe): each paired crop reads
-    # its clip's clean features or one of this many randomised filmings, uniformly.
+    # Domain randomisation (domain_randomisation.py; off in the paper's recipe, on in the synthetic
+    # presets): each paired crop reads its clip's clean features or one of this many randomised filmings.
     randomised_copies: int = 0
     randomisation: str = "file-path"   # which ranges the filmings are drawn from (domain_randomisation.RANGES)
     view_dropout: float = 0.0          # share of paired crops given the front view in both view slots
 
 
+# The synthetic scales train the video branch with domain randomisation (docs/in_the_wild.md §6):
+# each training clip filmed twice more within a video file's path's ranges, and a quarter of the
+# crops given one view. Against the paper's recipe (pipeline.STAGE1_VARIANTS["paper"]) it kept a
+# video file's style (transfer SRA 0.163 -> 0.490) and one view's (0.229 -> 0.628), gained on every
+# geometric shift, and cost nothing on the renders (0.625 -> 0.611, inside the intervals); its
+# video branch rebuilds the motion less closely (1.36 -> 2.91 cm), which Stage 2 does not read.
+RANDOMISED = dict(randomised_copies=2, randomisation="file-path", view_dropout=0.25)
 STAGE1_PRESETS = {
     "ci": Stage1Config(train=TrainConfig(steps=120, lr=1e-3, ema_decay=0.9, checkpoint_every=60, precision="auto"),
-                       motion_batch=8, video_batch=8, crop_frames=(40, 64)),
-    "small": Stage1Config(),
+                       motion_batch=8, video_batch=8, crop_frames=(40, 64), **RANDOMISED),
+    "small": Stage1Config(**RANDOMISED),
     # A few steps of the ci's sizes over real-layout data (docs/paper_scale.md's dry run).
     "dryrun": Stage1Config(train=TrainConfig(steps=8, lr=1e-3, ema_decay=0.9, checkpoint_every=4, precision="auto"),
                            motion_batch=8, video_batch=8, crop_frames=(40, 64)),

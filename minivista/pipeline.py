@@ -5,7 +5,7 @@
     renders     videos/style/                        render.py: both views of every style-set clip
     backbone    vivit/                               video_features.py: the frozen ViViT
     features    features/KEY/                        video_features.py: its features of every style clip
-    randomised  features/KEY/style-randomised-K.npz  domain_randomisation.py: training clips filmed at random (opt-in)
+    randomised  features/KEY/style-randomised-K.npz  domain_randomisation.py: training clips filmed at random (the synthetic presets)
     dualae      runs/dualae-TAG/                     dualae_training.py: Stage 1
     tokens      text/                                tokens.py: both sets as the DualAE's tokens, captions embedded
     classifier  classifiers/                         vista_training.py: Stage 2's training-only style classifier
@@ -83,12 +83,12 @@ def video_dir(scale: Scale, dataset: str = "style") -> Path:
     return artifact_dir(scale) / "videos" / dataset
 
 
-# Stage 1 past the paper's recipe (off by default), each a change of the scale's preset trained into
-# a run folder of its own, `dualae-<variant>`:
+# Stage 1 recipes beside the scale's preset, each a change of it trained into a run folder of its
+# own, `dualae-<variant>`:
 STAGE1_VARIANTS = {
-    # domain randomisation, the remedy of docs/in_the_wild.md §6: randomised filmings of each training
-    # clip beside its clean render, and the share of crops given one view
-    "randomised": lambda preset: replace(preset, randomised_copies=2, randomisation="file-path", view_dropout=0.25),
+    # the paper's recipe: the clean renders alone, both views always, without the presets' domain
+    # randomisation (docs/in_the_wild.md §6): what a real video's shifts are measured against
+    "paper": lambda preset: replace(preset, randomised_copies=0, view_dropout=0.0),
     # the paper's proposed contrastive objective in place of the style classification (docs/in_the_wild.md §7)
     "contrastive": lambda preset: replace(preset, dualae=replace(preset.dualae, style_objective="contrastive")),
 }

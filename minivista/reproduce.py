@@ -473,13 +473,21 @@ def full_results(scale: Scale, device: str, done: dict, processes: dict, seconds
         "scale": scale.name, "seed": scale.seed, "device": device, "machine": platform.platform(),
         "date": time.strftime("%Y-%m-%d"),
         "samples": done["GT"]["samples"], "replications": {"table1": config.replications, "sweeps": config.sweep_replications},
-        "steps": steps_of(plan, scale),
+        "steps": steps_of(plan, scale), "recipe": recipe_of(plan, scale),
         "recommended": {"guidance": recommended["guidance"], "chosen_on": "transfer_val (highest joint)",
                         "candidates": recommended["selection"]},
         "evaluators": report_of_evaluators, "table1": table1, "table2": table2, "details": evaluations,
         "targets": targets(table1, table2, report_of_evaluators, seconds["total"] / 60), "versions": versions(),
         "processes": processes, "seconds": seconds, "config": asdict(config),
     }
+
+
+def recipe_of(plan: dict[str, PlannedRun], scale: Scale) -> dict:
+    """What the presets add to the paper's recipe, as the runs were trained (vista_training.py, dualae_training.py)."""
+    stage1, stage2 = stage1_config(scale), plan["VISTA"].config
+    return {"stage1_randomised_copies": stage1.randomised_copies, "stage1_randomisation": stage1.randomisation,
+            "stage1_view_dropout": stage1.view_dropout, "content_first_steps": stage2.content_first_steps,
+            "mixed_lr_restart": stage2.mixed_lr_restart}
 
 
 def steps_of(plan: dict[str, PlannedRun], scale: Scale) -> dict:

@@ -108,9 +108,9 @@ def noised_tokens(tokens: torch.Tensor, valid: torch.Tensor, sigma: float, gener
 
 @torch.no_grad()
 def decoded_skating(model: VISTA, tokens: torch.Tensor, lengths: list[int], normalizer) -> np.ndarray:
-    """(B,) skating ratio of each decoded token sequence, cut to its length."""
-    motions = model.decode(tokens)                                        # (B, 4L, 67)
-    return np.array([foot_skating_ratio(features_to_motion(motions[b, : 4 * n], normalizer)) for b, n in enumerate(lengths)])
+    """(B,) skating ratio of each token sequence, decoded alone at its length (as VISTA.generate does)."""
+    motions = model.dualae.decode_each(model.latent(tokens), lengths)     # [(4n, 67)]
+    return np.array([foot_skating_ratio(features_to_motion(motion, normalizer)) for motion in motions])
 
 
 def every_other(valid: torch.Tensor) -> torch.Tensor:

@@ -109,8 +109,11 @@ class VISTA(nn.Module):
     def style_token(self, pooled_video):                                   # (B, 2C) -> (B, S)
         return self.style_mlp(pooled_video)
 
+    def latent(self, tokens):                                              # (B, L, C) -> (B, C, L) DualAE latents
+        return rearrange(tokens * self.latent_std + self.latent_mean, "b l c -> b c l")
+
     def decode(self, tokens):                                              # (B, L, C) -> (B, 4L, 67)
-        return self.dualae.decode(rearrange(tokens * self.latent_std + self.latent_mean, "b l c -> b c l"))
+        return self.dualae.decode(self.latent(tokens))
 
     def context(self, tokens, valid, text, style_token, maps: list | None = None):
         """Context vectors (B, L, W); the style reaches the transformer only under early routing.
@@ -167,8 +170,7 @@ class VISTA(nn.Module):
                  batched: bool = True) -> list[torch.Tensor]:
         """Normalised motion features, one (4 · length, 67) tensor per prompt."""
         tokens = self.sample_tokens(text, style_token, lengths, guidance, temperature, generator, batched)
-        motion = self.decode(tokens)
-        return [motion[b, : int(n) * DOWNSAMPLE] for b, n in enumerate(torch.as_tensor(lengths).tolist())]
+        return self.dualae.decode_each(self.latent(tokens), torch.as_tensor(lengths).tolist())  # each alone: no batch-mate reaches it
 
 
 def build_paper_vista() -> VISTA:

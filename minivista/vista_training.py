@@ -66,17 +66,19 @@ class Stage2Config:
                              "set content_first_steps too")
 
 
-# The small and ci presets add one thing to the paper's recipe, which docs/content_style.md
+# The small and ci presets add two things to the paper's recipe, which docs/content_style.md
 # measured: a content-first phase (pass 1 alone; text-only transfer R-P3 56 -> 77% at the small
-# scale). Pass 2 reads the clip's own video, as in the paper: after the content-first steps, style
-# tokens from other clips of the style cost more style than the leak they stop (§8; the
-# "other reference" ablation of reproduce.py measures it again). The paper preset keeps the paper's recipe.
+# scale), and a warm restart of the learning rate where it ends, because the mixed steps otherwise
+# fall in the cosine's tail (§14: styled foot skating 0.105 -> 0.079). Pass 2 reads the clip's own
+# video, as in the paper: after the content-first steps, style tokens from other clips of the style
+# cost more style than the leak they stop (§8; the "other reference" ablation of reproduce.py
+# measures it again). The paper preset keeps the paper's recipe.
 STAGE2_PRESETS = {
     "ci": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=60, lr=1e-3, ema_decay=0.9, checkpoint_every=30),
                        content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=60, batch=16),
-                       content_first_steps=30),
+                       content_first_steps=30, mixed_lr_restart=True),
     "small": Stage2Config(vista=VISTA_PRESETS["small"], train=stage2_training(steps=2500, lr=5e-4, ema_decay=0.995),
-                          content_first_steps=1500),
+                          content_first_steps=1500, mixed_lr_restart=True),
     "dryrun": Stage2Config(vista=VISTA_PRESETS["ci"], train=stage2_training(steps=8, lr=1e-3, ema_decay=0.9, checkpoint_every=4),
                            content_batch=8, style_batch=8, classifier=StyleClassifierConfig(steps=20, batch=16),
                            content_first_steps=4),

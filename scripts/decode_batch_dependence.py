@@ -1,14 +1,15 @@
-"""How much a sampled motion depends on the other prompts of its batch through the decoder.
+"""How much a sampled motion depended on the other prompts of its batch through the decoder.
 
     python scripts/decode_batch_dependence.py --scale small [--replications 1] [--out FILE.json]
 
-`VISTA.generate` samples a setting's prompts as one batch and decodes the padded token batch at
-once. The DualAE decoder's convolutions see about 100 frames (dualae_training.py), so a motion's
-last frames also read the tokens past its end: the mean token where a shorter prompt is padded to
-the batch's longest. Stage 1 decoded every crop alone. This script samples each setting of the
-evaluation (2-way, s = 4.5, the default run) once, keeps the sampled tokens, decodes each motion
-both ways (in its batch, and alone at its own length) and prints how far the joints move and the
-setting's metrics scored both ways, on the same tokens.
+Until 2026-12-25 `VISTA.generate` decoded the padded token batch of a setting at once. The DualAE
+decoder's convolutions see about 100 frames (dualae_training.py), so a motion's last frames also
+read the tokens past its end: the mean token where a shorter prompt is padded to the batch's
+longest. Stage 1 decoded every crop alone, and now `generate` does too (`DualAE.decode_each`).
+This script samples each setting of the evaluation (2-way, s = 4.5, the default run) once, keeps
+the sampled tokens, decodes each motion both ways (alone at its own length, as `generate` does,
+and in its padded batch, as it did) and prints how far the joints move and the setting's metrics
+scored both ways, on the same tokens.
 """
 
 import argparse
@@ -22,7 +23,6 @@ from minivista.atomic_io import atomic_write_json
 from minivista.config import get_scale
 from minivista.evaluation_protocol import sample_motions, score, setting_guidance
 from minivista.guidance import Guidance
-from minivista.dualae import DOWNSAMPLE
 from minivista.training import resolve_precision
 from minivista.vista_training import load_vista
 
@@ -46,22 +46,23 @@ def main():
     evaluators, text_encoder = reproduce.process_evaluators(scale, "cpu"), reproduce.process_text_encoder(scale)
     config = pipeline.evaluation_config(scale)
     model = load_vista(reproduce.run_plan(scale)["VISTA"].folder / "checkpoint.pt", "cpu")
-    batch_decode, recorded = model.decode, []
+    sample_tokens, recorded = model.sample_tokens, []
 
-    def decode_and_record(tokens):                                           # (B, L, C), the padded batch
+    def sample_and_record(*arguments, **keywords):
+        tokens = sample_tokens(*arguments, **keywords)                       # (B, L, C), the padded batch
         recorded.append(tokens)
-        return batch_decode(tokens)
-    model.decode = decode_and_record
+        return tokens
+    model.sample_tokens = sample_and_record
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=resolve_precision(config.precision, torch.device("cpu")) == "bf16")
     report = {"scale": scale.name, "guidance": "2way 4.5", "tail_frames": TAIL_FRAMES, "settings": {}}
     for name in ("styled", "transfer", "base"):
         setting, guidance = settings[name], setting_guidance(name, Guidance("2way", 4.5))
         for replication in range(args.replications):
             seed = scale.seed + 1000 * replication
-            in_batch = sample_motions(model, setting, guidance, text_encoder, config, seed)
+            alone = sample_motions(model, setting, guidance, text_encoder, config, seed)   # each decoded alone
             tokens = recorded.pop()
             with torch.no_grad(), autocast:
-                alone = [batch_decode(tokens[b: b + 1, : len(m) // DOWNSAMPLE])[0].float().cpu() for b, m in enumerate(in_batch)]
+                in_batch = [motion[: len(m)].float().cpu() for motion, m in zip(model.decode(tokens), alone)]
             with torch.no_grad():
                 distances = [joint_distance_cm(model, a, b) for a, b in zip(in_batch, alone)]
             whole = np.array([float(d.mean()) for d in distances])

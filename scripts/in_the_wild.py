@@ -5,7 +5,7 @@
     python scripts/in_the_wild.py --study blend --scale small --out docs/blend/small.json
     python scripts/in_the_wild.py --study probe --scale small --out docs/domain_shift/probe-small.json
     python scripts/in_the_wild.py --study stage1 --scale small --out docs/domain_shift/stage1-small.json
-    python scripts/in_the_wild.py --study shifts --remedy --scale small --out docs/domain_shift/randomised-small.json
+    python scripts/in_the_wild.py --study shifts --paper-stage1 --scale small --out docs/domain_shift/paper-stage1-small.json
     python scripts/in_the_wild.py --study transfer --contrastive --scale small --out docs/contrastive/transfer-small.json
     python scripts/in_the_wild.py --study blend --contrastive --scale small --out docs/contrastive/blend-small.json
 
@@ -32,15 +32,16 @@ a linear probe of style on its features of 270 training clips, each filmed once 
 minivista.domain_randomisation.probe_conditions (clean, the file-path draws, each family of a wild
 draw alone, the whole wild draw); 72% of the clips train it.
 
-`stage1` films the references under the same shifts and reads them with Stage 1 alone, the default
-DualAE beside the domain-randomised one (pipeline.variant_runs): the share whose style the
+`stage1` films the references under the same shifts and reads them with Stage 1 alone, the paper's
+DualAE (pipeline.variant_runs, no domain randomisation) beside the default, domain-randomised one: the share whose style the
 DualAE's own style head names, and how far its style token moves. No sampling.
 
 `transfer` (3 seeds by default) samples the unshifted references alone, and probes the run's style
 token and pooled video latent for the clip's style and its action (content_style.token_probes).
 
-`--remedy` runs a study on the domain-randomised runs instead of the default ones (trained first
-where missing: about 10 min of renders and features, then both stages); `--contrastive` on the runs
+The default runs' Stage 1 is domain-randomised (about 10 min of renders and features at the small
+scale before it trains); `--paper-stage1` runs a study on the runs of the paper's Stage 1 instead,
+the clean renders alone (both stages trained first where missing); `--contrastive` on the runs
 whose Stage 1 learns style with the contrastive objective (both stages trained first where missing).
 
 `blend` walks the straight line between two references' style tokens (minivista/blend.py) for four
@@ -169,10 +170,11 @@ def probe_study(study: Study, seeds: int, start: float) -> dict:
 
 def stage1_study(study: Study, seeds: int, start: float) -> dict:
     scale = study.scale
-    stage1 = pipeline.variant_dualae_run(scale, "randomised")[0].checkpoint
-    dualaes = {"default": pipeline.dualae(scale)[0], "randomised": load_dualae(stage1)}
-    results = {"stage1": {name: str(path) for name, path in (("default", pipeline.dualae_run_dir(scale) / "checkpoint.pt"),
-                                                              ("randomised", stage1))}, "shifts": {}}
+    stage1 = pipeline.variant_dualae_run(scale, "paper")[0].checkpoint
+    dualaes = {"paper": load_dualae(stage1), "default": pipeline.dualae(scale)[0]}
+    results = {"stage1": {name: str(path) for name, path in (("paper", stage1),
+                                                              ("default", pipeline.dualae_run_dir(scale) / "checkpoint.pt"))},
+               "shifts": {}}
     for shift, changed, references, unshifted in every_shift(study):
         results["shifts"][shift.name] = {"shift": changed, **{name: stage1_reading(dualae, references, unshifted, study.data.styles)
                                                               for name, dualae in dualaes.items()}}
@@ -225,8 +227,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the world's seed")
     parser.add_argument("--run", type=Path, default=None, help="a Stage 2 run folder (default: the scale's trained run)")
     variants = parser.add_mutually_exclusive_group()
-    variants.add_argument("--remedy", action="store_true",
-                          help="the domain-randomised runs instead (pipeline.variant_runs; trained first where missing)")
+    variants.add_argument("--paper-stage1", action="store_true",
+                          help="the runs of the paper's Stage 1, without domain randomisation, instead (pipeline.variant_runs; "
+                               "trained first where missing)")
     variants.add_argument("--contrastive", action="store_true",
                           help="the runs of the contrastive Stage 1 instead (pipeline.variant_runs; trained first where missing)")
     parser.add_argument("--seeds", type=int, default=None, help="sampling seeds per condition (video-file 3, shifts 2, blend 2, transfer 3)")
@@ -236,7 +239,7 @@ def main() -> None:
     seeds = default_seeds if args.seeds is None else args.seeds
     scale = get_scale(args.scale, args.seed)
     start = time.perf_counter()
-    variant = "randomised" if args.remedy else "contrastive" if args.contrastive else None
+    variant = "paper" if args.paper_stage1 else "contrastive" if args.contrastive else None
     run = pipeline.variant_runs(scale, variant, progress=True)[1].checkpoint.parent if variant else args.run or pipeline.vista_run_dir(scale)
     print(f"study={args.study} scale={scale.name} seed={scale.seed} run={run} sampling seeds {list(range(seeds))} "
           f"threads={torch.get_num_threads()}", flush=True)

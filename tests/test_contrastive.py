@@ -77,13 +77,16 @@ def test_contrastive_dualae_has_no_style_heads_and_its_style_loss_trains_the_tok
         stage1_reading(model, {}, {}, [])
 
 
-def test_the_contrastive_variant_gets_a_run_of_its_own_and_the_default_keeps_its_name():
+def test_each_variant_gets_a_run_of_its_own_and_the_paper_recipe_keeps_its_name():
     small = STAGE1_PRESETS["small"]
     contrastive = pipeline.stage1_config(get_scale("small"), "contrastive")
     assert contrastive.dualae.style_objective == "contrastive" and contrastive.train == small.train
-    assert run_name(small) == "dualae-0bdb96c8"                         # the default run's name since it was trained
+    assert contrastive.randomised_copies == small.randomised_copies == 2   # the variants change the preset, randomised
     assert run_name(contrastive) not in {run_name(small), run_name(replace(contrastive, dualae=replace(contrastive.dualae, temperature=0.2)))}
-    assert pipeline.stage1_config(get_scale("small"), "randomised").randomised_copies == 2
+    paper = pipeline.stage1_config(get_scale("small"), "paper")
+    assert (paper.randomised_copies, paper.view_dropout, small.view_dropout) == (0, 0.0, 0.25)
+    assert run_name(paper) == "dualae-0bdb96c8"                         # the name the paper's recipe was trained under
+    assert run_name(small) != run_name(paper)
     with pytest.raises(ValueError, match="unknown Stage 1 variant"):
         pipeline.stage1_config(get_scale("small"), "bigger")
 
@@ -91,7 +94,7 @@ def test_the_contrastive_variant_gets_a_run_of_its_own_and_the_default_keeps_its
 def test_the_cli_takes_one_variant_at_a_time(capsys):
     from minivista.__main__ import main
     with pytest.raises(SystemExit):
-        main(["train-dualae", "--scale", "ci", "--randomise", "--contrastive"])
+        main(["train-dualae", "--scale", "ci", "--paper-stage1", "--contrastive"])
     assert "not allowed with argument" in capsys.readouterr().err
 
 

@@ -112,10 +112,10 @@ def test_without_randomisation_crops_are_the_paper_recipes_and_the_runs_keep_the
     bare = [replace(c, randomised=None) for c in clips]
     for a, b in zip(crop_batch(clips, 8, 16, np.random.default_rng(5), True), crop_batch(bare, 8, 16, np.random.default_rng(5), True)):
         assert torch.equal(a, b)
-    small = STAGE1_PRESETS["small"]
-    assert run_name(small) == "dualae-0bdb96c8"                     # the name the default run has had since it was trained
-    assert run_name(replace(small, randomised_copies=2)) != run_name(small) != run_name(replace(small, view_dropout=0.25))
-    assert {f.name for f in fields(small)} >= {"randomised_copies", "view_dropout"}
+    paper = replace(STAGE1_PRESETS["small"], randomised_copies=0, view_dropout=0.0)
+    assert run_name(paper) == "dualae-0bdb96c8"                     # the name the paper's recipe was trained under
+    assert run_name(replace(paper, randomised_copies=2)) != run_name(paper) != run_name(replace(paper, view_dropout=0.25))
+    assert {f.name for f in fields(paper)} >= {"randomised_copies", "view_dropout"}
 
 
 def test_stage1_reads_its_own_references_at_distance_zero_and_names_their_styles():

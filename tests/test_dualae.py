@@ -17,6 +17,18 @@ def test_time_alignment_motion_and_video_latents_match():
         model.encode_motion(torch.zeros(1, 42, 67))
 
 
+def test_decode_each_reads_no_padding_past_a_motion_end():
+    """A padded batch decoded at once lets a short motion's last frames read its batch-mates' padding;
+    decode_each decodes each alone at its own length (the sampled motions of VISTA and SMooDi)."""
+    model = DualAE(STAGE1_CONFIG).eval()
+    latent = torch.randn(3, 16, 10)                                        # (B, C, L): lengths 10, 6, 6
+    each = model.decode_each(latent, [10, 6, 6])
+    assert [m.shape for m in each] == [(40, 67), (24, 67), (24, 67)]
+    assert torch.allclose(each[1], model.decode(latent[1:2, :, :6])[0], atol=1e-6)
+    assert torch.allclose(each[0], model.decode(latent[:1])[0], atol=1e-6)
+    assert not torch.allclose(model.decode(latent)[1, :24], each[1], atol=1e-4)  # what batch decoding gave
+
+
 def test_alignment_loss_leaves_no_gradient_on_the_motion_encoder():
     model, critic = DualAE(STAGE1_CONFIG), Discriminator(STAGE1_CONFIG)
     losses = dualae_losses(model, critic, *stage1_batch(), progress=0.0, decode_video=True)

@@ -63,6 +63,8 @@ def test_reproduce_and_evaluate_write_well_formed_results(artifacts, tmp_path):
     assert set(trained) == {"VISTA", "content trunk", "none", "no cycle", "mean pooling", "mean pooling (its DualAE)", "early fusion",
                             "no schedule", "other reference", "SMooDi", "LoRA-MDM"}
     assert results["steps"] == {"VISTA": 60, "content_first": 30, "ablations_after_content_first": 20}
+    assert results["recipe"] == {"stage1_randomised_copies": 2, "stage1_randomisation": "file-path", "stage1_view_dropout": 0.25,
+                                 "content_first_steps": 30, "mixed_lr_restart": True}
     assert results["processes"]["workers"] == 2
     candidates = [candidate["guidance"] for candidate in results["recommended"]["candidates"]]
     assert results["table1"]["VISTA-recommended"]["guidance"] == results["recommended"]["guidance"] in candidates
@@ -209,20 +211,21 @@ def test_stage1_and_stage2_runs_start_from_their_seed_whatever_ran_before(artifa
 
 
 @pytest.mark.slow
-def test_train_dualae_randomise_trains_on_the_filmings_with_their_statistics(artifacts, tmp_path, capsys):
-    """`train-dualae --randomise`: the run records its randomisation, and its video branch standardises
-    by statistics that cover the randomised filmings (wider than the clean renders': 1.4 times at the small
-    scale, 3.8 at the CI scale, median over channels)."""
+def test_train_dualae_paper_stage1_trains_on_the_clean_renders_alone(artifacts, tmp_path, capsys):
+    """`train-dualae --paper-stage1`: the run records no randomisation, where the default run records
+    its filmings, and the default's video branch standardises by statistics that cover the randomised
+    filmings (wider than the clean renders': 1.4 times at the small scale, 3.8 at the CI scale, median
+    over channels)."""
     from minivista import pipeline
     from minivista.config import get_scale
     from minivista.dualae_training import load_dualae
     from minivista.training import load_checkpoint
-    main(["train-dualae", "--scale", "ci", "--randomise", "--out", str(tmp_path / "randomised")])
+    main(["train-dualae", "--scale", "ci", "--paper-stage1", "--out", str(tmp_path / "paper")])
     assert "DUALAE_SUMMARY" in capsys.readouterr().out
-    state = load_checkpoint(tmp_path / "randomised" / "checkpoint.pt")
-    assert (state["run_config"]["stage1"]["randomised_copies"], state["run_config"]["stage1"]["view_dropout"]) == (2, 0.25)
-    randomised, clean = load_dualae(tmp_path / "randomised" / "checkpoint.pt"), pipeline.dualae(get_scale("ci"))[0]
-    assert "randomised_copies" not in load_checkpoint(pipeline.dualae_run_dir(get_scale("ci")) / "checkpoint.pt")["run_config"]["stage1"]
+    assert "randomised_copies" not in load_checkpoint(tmp_path / "paper" / "checkpoint.pt")["run_config"]["stage1"]
+    default = load_checkpoint(pipeline.dualae_run_dir(get_scale("ci")) / "checkpoint.pt")["run_config"]["stage1"]
+    assert (default["randomised_copies"], default["view_dropout"]) == (2, 0.25)
+    randomised, clean = pipeline.dualae(get_scale("ci"))[0], load_dualae(tmp_path / "paper" / "checkpoint.pt")
     ratio = (randomised.video_encoder.feature_std / clean.video_encoder.feature_std).median()
     assert ratio > 1.2, ratio
 
@@ -298,7 +301,7 @@ def test_a_run_stopped_and_resumed_or_continued_from_its_trunk_trains_what_one_r
     main(["features", "--scale", "ci"])
     scale = get_scale("ci")
     config = STAGE2_PRESETS["ci"]
-    config = replace(config, content_first_steps=2, cycle_probability=1.0, train=replace(config.train, steps=4))
+    config = replace(config, content_first_steps=2, cycle_probability=1.0, mixed_lr_restart=False, train=replace(config.train, steps=4))
     straight = pipeline.vista(scale, config, out=tmp_path / "straight")[0]
     stopped = pipeline.vista(scale, config, out=tmp_path / "stopped", until=2)[0]
     assert stopped.step == 2 and trunk_path(tmp_path / "stopped", config).exists()

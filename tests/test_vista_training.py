@@ -40,7 +40,7 @@ def test_the_attention_bias_names_a_run_of_its_own_and_off_keeps_the_old_names()
     from pathlib import Path
 
     from minivista.vista_training import STAGE2_PRESETS, run_name
-    small, stage1 = STAGE2_PRESETS["small"], Path("runs/dualae/checkpoint.pt")
+    small, stage1 = replace(STAGE2_PRESETS["small"], mixed_lr_restart=False), Path("runs/dualae/checkpoint.pt")
     assert run_name(small, stage1) == "vista-06c9fbb9"                       # the name from before the field existed
     alibi = replace(small, vista=replace(small.vista, attention_bias="alibi"))
     assert run_name(alibi, stage1) != run_name(small, stage1)
@@ -53,8 +53,9 @@ def test_the_mixed_steps_learning_rate_restart_names_a_run_of_its_own_and_needs_
     import pytest
 
     from minivista.vista_training import STAGE2_PRESETS, run_name
-    small, stage1 = STAGE2_PRESETS["small"], Path("runs/dualae/checkpoint.pt")
-    restarted = replace(small, mixed_lr_restart=True)
+    restarted, stage1 = STAGE2_PRESETS["small"], Path("runs/dualae/checkpoint.pt")
+    small = replace(restarted, mixed_lr_restart=False)
+    assert restarted.mixed_lr_restart and STAGE2_PRESETS["ci"].mixed_lr_restart   # the synthetic presets restart
     assert run_name(small, stage1) == "vista-06c9fbb9" != run_name(restarted, stage1)   # off: the old name
     with pytest.raises(ValueError, match="content_first_steps"):
         replace(small, mixed_lr_restart=True, content_first_steps=0)

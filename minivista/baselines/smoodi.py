@@ -55,7 +55,7 @@ from torch import nn
 
 from ..adaln import zero_linear
 from ..diffusion import DiffusionConfig, GaussianDiffusion, scaled_linear_alpha_bar
-from ..dualae import DOWNSAMPLE, DualAE
+from ..dualae import DualAE
 from ..guidance import Guidance
 from ..tokens import TokenData, collate
 from ..training import TrainConfig, Trainer
@@ -268,8 +268,8 @@ class SMooDi(nn.Module):
             return dict(zip(branches, epsilon.chunk(count)))
         tokens = guided_sample(predict, guidance, schedule, (len(references), valid.shape[1], self.config.token_dim), False,
                                temperature, generator, device)
-        motion = self.dualae.decode(rearrange(tokens * self.latent_std + self.latent_mean, "b l c -> b c l"))
-        return [motion[b, : int(n) * DOWNSAMPLE].float() for b, n in enumerate(lengths)]
+        latent = rearrange(tokens * self.latent_std + self.latent_mean, "b l c -> b c l")
+        return [motion.float() for motion in self.dualae.decode_each(latent, lengths)]  # each alone, as VISTA's
 
 
 # ---------------------------------------------------------------------------------------------
