@@ -288,8 +288,8 @@ def supervised_contrastive(embeddings, labels, temperature: float):
     positive = (labels[:, None] == labels[None, :]) & ~itself                      # (B, B): P(i)
     count = positive.sum(dim=-1)                                                    # |P(i)|
     anchored = count > 0
-    if not anchored.any():
-        raise ValueError("no two clips of the batch share a style: the contrastive loss needs positives; raise the batch")
+    if not anchored.any():  # no anchor: no term this step (8 clips of 10 styles at the ci scale, about one step in 55)
+        return embeddings.sum() * 0.0
     per_anchor = -log_probability.masked_fill(~positive, 0.0).sum(dim=-1)[anchored] / count[anchored]
     return per_anchor.mean()
 

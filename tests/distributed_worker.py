@@ -42,9 +42,10 @@ STAGE2 = replace(STAGE2_PRESETS["ci"], vista=VISTA_CONFIG, content_first_steps=2
 def stage1_data(seed=0) -> Stage1Data:
     rng = np.random.default_rng(seed)
 
-    def made(count, with_video):
+    def made(count, with_video):  # paired clips carry the ci preset's two randomised filmings too
         return [TrainingClip(f"{'s' if with_video else 'c'}{k}", rng.standard_normal((48, 67)).astype(np.float32),
-                             rng.standard_normal((2, 12, 8)).astype(np.float32) if with_video else None, k % 3)
+                             rng.standard_normal((2, 12, 8)).astype(np.float32) if with_video else None, k % 3,
+                             rng.standard_normal((STAGE1.randomised_copies, 2, 12, 8)).astype(np.float32) if with_video else None)
                 for k in range(count)]
     normalizer = Normalizer(np.zeros(67, np.float32), np.ones(67, np.float32))
     return Stage1Data(normalizer, ["A", "B", "C"], {"train": made(12, False)}, {"train": made(12, True)})

@@ -41,6 +41,13 @@ def test_supervised_contrastive_is_the_papers_equation():
             looped_supervised_contrastive(embeddings, labels, temperature), rel=1e-5)
 
 
+def test_a_batch_with_no_two_clips_of_one_style_gives_a_zero_term_that_keeps_the_graph():
+    embeddings = torch.randn(4, 6, requires_grad=True)
+    loss = supervised_contrastive(embeddings, torch.tensor([0, 1, 2, 3]), 0.1)
+    loss.backward()
+    assert loss.item() == 0.0 and embeddings.grad is not None and embeddings.grad.abs().max() == 0
+
+
 def test_supervised_contrastive_rewards_clusters_by_style_and_ignores_length():
     generator = torch.Generator().manual_seed(1)
     labels = torch.tensor([0, 0, 0, 1, 1, 1, 2, 2, 2])
