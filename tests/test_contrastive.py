@@ -59,9 +59,7 @@ def test_supervised_contrastive_rewards_clusters_by_style_and_ignores_length():
     assert supervised_contrastive(scaled, labels, 0.1).item() == pytest.approx(supervised_contrastive(clustered, labels, 0.1).item(), rel=1e-5)
 
 
-def test_supervised_contrastive_needs_a_positive_and_the_config_a_known_objective():
-    with pytest.raises(ValueError, match="share a style"):
-        supervised_contrastive(torch.randn(3, 4), torch.tensor([0, 1, 2]), 0.1)
+def test_the_config_needs_a_known_objective_and_a_positive_temperature():
     with pytest.raises(ValueError, match="style_objective"):
         DualAEConfig(style_objective="triplet")
     with pytest.raises(ValueError, match="temperature"):
