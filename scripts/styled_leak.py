@@ -2,8 +2,8 @@
 
     python scripts/styled_leak.py --scale small --run artifacts/small-seed0/runs/vista-XXXX --scales 2.5,4.5
 
-In the styled setting the reference is another clip of the prompt's style, often of another action:
-the leak is the share of outputs nearer, in the text–motion evaluator's space, to that clip's own
+In the styled setting the reference is another held-out clip of the prompt's style, which may show
+another action than the caption's: the leak is the share of outputs nearer, in the text–motion evaluator's space, to that clip's own
 caption than to their prompt (`content_style.reference_leak`), printed for the ground truth too.
 """
 
@@ -37,16 +37,15 @@ def main() -> None:
     evaluators, text_encoder, config = process_evaluators(scale, "cpu"), process_text_encoder(scale), pipeline.evaluation_config(scale)
     styled = settings["styled"]
     print(f"scale={scale.name} seed={scale.seed} run={args.run} prompts={len(styled.texts)}", flush=True)
-    truth = [torch.from_numpy(m) for m in styled.prompt_motions]
-    scores = score(truth, styled, evaluators, text_encoder, data, config.group, seed=0)
-    leak = reference_leak(styled.prompt_motions, styled, evaluators, text_encoder, data)
-    print(f"ground truth   SRA {scores['sra']['top1']:.3f}  R-P3 {scores['r_precision'][2]:.3f}  leak {leak:.3f}", flush=True)
+    def figures(name: str, motions: list[torch.Tensor], seed: int) -> None:
+        scores = score(motions, styled, evaluators, text_encoder, data, config.group, seed)
+        leak = reference_leak([m.numpy() for m in motions], styled, evaluators, text_encoder, data)
+        print(f"{name:14s} SRA {scores['sra']['top1']:.3f}  R-P3 {scores['r_precision'][2]:.3f}  leak {leak:.3f}", flush=True)
+
+    figures("ground truth", [torch.from_numpy(m) for m in styled.prompt_motions], 0)
     model = load_vista(args.run / "checkpoint.pt")
     for s in (float(v) for v in args.scales.split(",")):
-        generated = sample_motions(model, styled, Guidance("2way", s), text_encoder, config, scale.seed)
-        scores = score(generated, styled, evaluators, text_encoder, data, config.group, scale.seed)
-        leak = reference_leak([g.numpy() for g in generated], styled, evaluators, text_encoder, data)
-        print(f"2-way s={s:<4g}   SRA {scores['sra']['top1']:.3f}  R-P3 {scores['r_precision'][2]:.3f}  leak {leak:.3f}", flush=True)
+        figures(f"2-way s={s:g}", sample_motions(model, styled, Guidance("2way", s), text_encoder, config, scale.seed), scale.seed)
     print(f"{time.perf_counter() - start:.0f} s")
 
 
