@@ -11,8 +11,9 @@ apart (notebooks 07-09, `scripts/content_style.py`):
                       the pooled video latent and from VISTA's style token
     reference_leak    the share of outputs that the text–motion evaluator places nearer the
                       reference clip's own caption than the prompt: the video's action taking over
-    operating_points  transfer SRA, R-P3, both at once and the leak over guidance settings: the
-                      content–style plane, with the ground truth's point to read it against
+    operating_points  SRA, R-P3, both at once and the leak over guidance settings, in transfer (the
+                      content–style plane) or the styled setting, with the ground truth's point to
+                      read them against
     learning_curve    the same figures (and base R-P3) for a run's snapshots along training
 """
 
@@ -66,27 +67,28 @@ def reference_leak(motions: list[np.ndarray], setting: Setting, evaluators: Eval
 
 
 def point(scores: dict, leak: float) -> dict:
-    """The plane's figures of one scored transfer sample."""
+    """The plane's figures of one scored sample of a styled or transfer setting (MPJPE where it has paired truth)."""
+    paired = {"mpjpe_cm": scores["mpjpe_cm"]} if "mpjpe_cm" in scores else {}
     return {"sra": scores["sra"]["top1"], "rp3": scores["r_precision"][2], "joint": scores["joint"], "leak": leak,
-            "skating": scores["skating"], "mpjpe_cm": scores["mpjpe_cm"]}
+            "skating": scores["skating"], **paired}
 
 
-def ground_truth_point(transfer: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: TokenData,
+def ground_truth_point(setting: Setting, evaluators: Evaluators, text_encoder: TextEncoder, data: TokenData,
                        config: EvaluationConfig) -> dict:
-    """The true styled motions' own point on the content–style plane."""
-    truth = [torch.from_numpy(m) for m in transfer.prompt_motions]
-    scores = score(truth, transfer, evaluators, text_encoder, data, config.group, seed=0)
-    return point(scores, reference_leak(transfer.prompt_motions, transfer, evaluators, text_encoder, data))
+    """The true motions' own point: transfer's true styled motions, or the styled setting's held-out clips."""
+    truth = [torch.from_numpy(m) for m in setting.prompt_motions]
+    scores = score(truth, setting, evaluators, text_encoder, data, config.group, seed=0)
+    return point(scores, reference_leak(setting.prompt_motions, setting, evaluators, text_encoder, data))
 
 
-def operating_points(model, transfer: Setting, guidances: list[Guidance], evaluators: Evaluators, text_encoder: TextEncoder,
+def operating_points(model, setting: Setting, guidances: list[Guidance], evaluators: Evaluators, text_encoder: TextEncoder,
                      data: TokenData, config: EvaluationConfig, seed: int = 0) -> list[dict]:
-    """Transfer figures of one sampling seed at each guidance: one point of the plane each."""
+    """The figures of one sampling seed at each guidance, in transfer or the styled setting: one point each."""
     points = []
     for guidance in guidances:
-        generated = sample_motions(model, transfer, guidance, text_encoder, config, seed)
-        scores = score(generated, transfer, evaluators, text_encoder, data, config.group, seed)
-        leak = reference_leak([g.numpy() for g in generated], transfer, evaluators, text_encoder, data)
+        generated = sample_motions(model, setting, guidance, text_encoder, config, seed)
+        scores = score(generated, setting, evaluators, text_encoder, data, config.group, seed)
+        leak = reference_leak([g.numpy() for g in generated], setting, evaluators, text_encoder, data)
         points.append({"mode": guidance.mode, "s_text": guidance.s_text, "s_style": guidance.s_style, **point(scores, leak)})
     return points
 

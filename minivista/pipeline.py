@@ -305,11 +305,13 @@ def lesson_stage1(scale: Scale, device: str = "cpu", progress: bool = False) -> 
     return checkpoint
 
 
-# Notebook 04's loss ablation (section 6): each row is the scale's Stage 1 preset with these DualAEConfig
-# fields changed, trained for a tenth of the preset's steps (140 lose the alignment loss's finding) on
-# half its batch. Early in training a step's progress is bought by steps more than by crops: 16 crops
-# of each kind keep every row's finding in 0.6 of the preset's time, where 8 crops or a half-width
-# model lose some (docs/course.md, "Notebook 04's loss ablation on half the batch").
+# Notebook 04's loss ablation (section 6): each row is the scale's Stage 1 in the paper's recipe (the clean
+# renders alone) with these DualAEConfig fields changed, trained for a tenth of the preset's steps (140 lose
+# the alignment loss's finding) on half its batch. Early in training a step's progress is bought by steps
+# more than by crops: 16 crops of each kind keep every row's finding in 0.6 of the preset's time, where 8
+# crops or a half-width model lose some (docs/course.md, "Notebook 04's loss ablation on half the batch").
+# The clean renders, not the presets' randomised filmings: on those, a tenth of the steps leaves every row
+# that keeps the style loss 150-180 cm off on the video path, and the alignment's effect drowns (notebook 04).
 LOSS_ABLATION = {"all losses": {}, "no alignment": {"use_alignment": False}, "no style loss": {"use_style": False},
                  "no adversarial": {"use_adversarial": False}, "no cycle": {"use_cycle": False},
                  "mean pooling": {"pooling": "mean"}}
@@ -317,12 +319,13 @@ LOSS_ABLATION = {"all losses": {}, "no alignment": {"use_alignment": False}, "no
 
 def loss_ablation_config(scale: Scale, row: str, steps: int | None = None, batch: int | None = None,
                          **dualae_fields: int) -> tuple[Stage1Config, str]:
-    """(config, run name) of the loss ablation's `row` (a key of LOSS_ABLATION): `steps` (default a tenth of
-    the preset's, at least 20), `batch` motion and paired crops a step (default half the preset's), and
-    `dualae_fields` changed in every row (a smaller model, for scripts/lesson_stage1_ablation.py)."""
+    """(config, run name) of the loss ablation's `row` (a key of LOSS_ABLATION) on the paper's Stage 1 recipe:
+    `steps` (default a tenth of the preset's, at least 20), `batch` motion and paired crops a step (default
+    half the preset's), and `dualae_fields` changed in every row (a smaller model, for
+    scripts/lesson_stage1_ablation.py)."""
     if row not in LOSS_ABLATION:
         raise ValueError(f"unknown loss ablation row {row!r}; choose one of {list(LOSS_ABLATION)}")
-    preset = stage1_config(scale)
+    preset = stage1_config(scale, "paper")
     steps = steps or max(preset.train.steps // 10, 20)
     batch = batch or max(preset.motion_batch // 2, 1)
     config = replace(preset, motion_batch=batch, video_batch=batch,

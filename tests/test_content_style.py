@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from minivista.content_style import reference_leak, token_probes
+from minivista.content_style import point, reference_leak, token_probes
 from minivista.evaluation_protocol import Evaluators, Setting
 from minivista.sampling import StyleReference
 from minivista.text import HashEncoder
@@ -56,3 +56,9 @@ def test_token_probes_read_an_action_that_the_pooled_latent_holds():
     assert probes["pooled_video"] == {"style": 1.0, "content_code": 1.0}
     assert probes["style_token"]["style"] == 1.0 and probes["style_token"]["content_code"] <= 0.6
     assert probes["chance"] == {"style": 0.5, "content_code": 0.5}
+
+
+def test_a_point_carries_mpjpe_only_where_the_setting_has_paired_truth():
+    styled = {"sra": {"top1": 0.9}, "r_precision": [0.2, 0.3, 0.4], "joint": 0.35, "skating": 0.02}
+    assert point(styled, leak=0.1) == {"sra": 0.9, "rp3": 0.4, "joint": 0.35, "leak": 0.1, "skating": 0.02}
+    assert point({**styled, "mpjpe_cm": 11.0}, leak=0.1)["mpjpe_cm"] == 11.0   # transfer: its true styled motions

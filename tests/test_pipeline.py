@@ -132,7 +132,8 @@ def test_a_baseline_trains_on_the_stage1_it_is_given_in_a_folder_of_its_own(tmp_
 
 def test_each_loss_ablation_row_changes_one_loss_on_a_tenth_of_the_steps_and_half_the_batch():
     small = get_scale("small")
-    preset = pipeline.stage1_config(small)
+    preset = pipeline.stage1_config(small, "paper")   # the clean renders: notebook 04's finding needs them
+    assert preset != pipeline.stage1_config(small), "the paper's recipe differs from the randomised preset"
     config, name = pipeline.loss_ablation_config(small, "no alignment")
     assert name == "ablation-no-alignment"
     assert (config.train.steps, config.train.checkpoint_every) == (preset.train.steps // 10,) * 2
