@@ -57,6 +57,24 @@ def test_a_wide_shot_in_any_format_comes_back_framed_as_the_renderer_frames(walk
     assert np.abs(frames.astype(int) - expected[: len(frames)]).mean() < 15
 
 
+def test_a_gif_written_by_pillow_with_uneven_delays_comes_back_framed_at_the_renderer_rate(walk, tmp_path):
+    """Another writer than ours (Pillow), frames 40 and 60 ms apart in turn (20 fps on average)."""
+    from PIL import Image
+    config = RenderConfig()
+    with Renderer(config) as renderer:
+        expected = renderer.render(walk)
+    with Renderer(replace(config, resolution=150, camera_distance=2 * config.camera_distance)) as renderer:
+        wide = renderer.render(walk, stride=1)
+    images = [Image.fromarray(frame) for frame in wide]
+    path = tmp_path / "pillow.gif"
+    images[0].save(path, save_all=True, append_images=images[1:], duration=[40, 60] * (len(images) // 2) + [40] * (len(images) % 2),
+                   loop=0)
+    frames = reference_frames(path)
+    assert frames.shape[1:] == (64, 64, 3) and abs(len(frames) - len(walk) / 2) <= 1      # 10 fps by timestamp
+    (got_top, got_bottom), (top, bottom) = rows(frames), rows(expected[: len(frames)])
+    assert np.median(np.abs(got_bottom - bottom)) <= 2 and np.median(np.abs(got_top - top)) <= 2
+
+
 def test_a_wide_video_that_is_not_square_keeps_the_body_upright_and_whole(walk, tmp_path):
     with Renderer(replace(RenderConfig(), resolution=120, camera_distance=7.0)) as renderer:
         square = renderer.render(walk, stride=1)
