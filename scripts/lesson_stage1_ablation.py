@@ -8,9 +8,9 @@ scale) on half its batch, and reads the held-out figures (`pipeline.loss_ablatio
 without bf16 units those six runs are most of the notebook's cold time (docs/course.md). This script
 trains the same six rows (the same run names and configs, so the notebook finds the rows it asks for
 built) at each of `--steps`, times them, and prints each table, so that a cheaper ablation can be read
-against the notebook's before the notebook uses it. `--batch 32` trains every row on the preset's whole batch (the notebook's rows until
-2026-12-22), `--dualae width=96 video_width=192` with those DualAEConfig fields changed (integers; a
-smaller model, in run folders of its own).
+against the notebook's before the notebook uses it. `--batch 32` trains every row on the preset's
+whole batch (the notebook's rows until 2026-12-22), `--dualae width=96 video_width=192` with those
+DualAEConfig fields changed (integers; a smaller model, in run folders of its own).
 """
 
 import argparse

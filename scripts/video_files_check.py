@@ -9,11 +9,12 @@ the front view) and saved as PNG frames; the ffmpeg command-line tool (any build
 wheel carries one) then encodes them into files of other sizes, frame rates and codecs, letterboxed
 in the backdrop's colour where the frame is not square, and Pillow into a GIF of uneven frame delays;
 the first row is our own `write_video` (PyAV), to read the others against. Each file goes through
-`sampling.read_style_video`, and per format the script reports: the figure's first and last rows
-against the training render's (the largest difference, median over clips), the share of clips whose
-style Stage 1's style head names, and the style token's cosine distance from the clip's two-view
-training token (the default runs, median over clips). With `--sample` it also runs `python -m
-minivista sample --style-video` on each format's first file.
+`sampling.read_style_video`, and per format the script reports: how far the figure's top and bottom
+rows lie from the training render's (`video_file`'s own figure finder on both; the median over
+frames, then over clips), the share of clips whose style Stage 1's style head names, and the style
+token's cosine distance from the clip's two-view training token (the default runs, median over
+clips). With `--sample` it also runs `python -m minivista sample --style-video` on each format's
+first file.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from minivista.domain_shift import stage1_reading, token_distance
 from minivista.render import Renderer
 from minivista.sampling import StyleReference, read_style_video
 from minivista.video_features import clip_features
-from minivista.video_file import write_video
+from minivista.video_file import figure_masks, figure_rows_and_centres, write_video
 
 BACKDROP = "0xEBEBF2"  # the renderer's backdrop (0.92, 0.92, 0.95) as hex, so a letterbox reads as a wider shot
 FORMATS = {  # name: (suffix, ffmpeg's output options)
@@ -69,9 +70,13 @@ def pillow_gif(frames: np.ndarray, out: Path) -> Path:
     return out
 
 
-def figure_rows(frames: np.ndarray) -> np.ndarray:
-    """The first and last rows where any frame differs from the corner's colour by more than 40."""
-    return np.flatnonzero((np.abs(frames.astype(int) - frames[0, 0, 0]).max(-1) > 40).any(-1).any(0))[[0, -1]]
+def rows_off(frames: np.ndarray, training: np.ndarray) -> float:
+    """Median over frames of how far the figure's top and bottom rows lie from the training render's
+    (the reader's own figure finder on both)."""
+    count = min(len(frames), len(training))
+    (top, bottom, _), (training_top, training_bottom, _) = (figure_rows_and_centres(figure_masks(clip[:count]))
+                                                            for clip in (frames, training))
+    return float(np.median(np.abs(np.concatenate([top - training_top, bottom - training_bottom]))))
 
 
 def main() -> None:
@@ -90,15 +95,15 @@ def main() -> None:
     model = trainer.inference_model.eval()
     dualae = pipeline.dualae(scale)[0]
     backbone, _ = pipeline.backbone(scale)
-    references = {}
-    for reference in pipeline.settings(scale, data)["transfer"].references:
+    references = {}   # clip id -> its reference: the first --per-style clips of each style, in the setting's order
+    for reference in {r.clip_id: r for r in pipeline.settings(scale, data)["transfer"].references}.values():
         if sum(r.name == reference.name for r in references.values()) < args.per_style:
-            references.setdefault(reference.clip_id, reference)
+            references[reference.clip_id] = reference
     joints_dir = pipeline.world_dir(scale) / "style" / "new_joints"
     phone = replace(scale.render, resolution=320, camera_distance=2 * scale.render.camera_distance)
     print(f"{version}; {len(references)} reference clips, scale={scale.name} seed={scale.seed}", flush=True)
     read = {name: {} for name in [OURS, *FORMATS, PILLOW_GIF]}
-    rows_off = {name: [] for name in read}
+    rows_apart = {name: [] for name in read}
     first_file = {}
     with tempfile.TemporaryDirectory() as folder, Renderer(phone) as camera, Renderer(scale.render) as training_camera:
         folder = Path(folder)
@@ -109,24 +114,24 @@ def main() -> None:
             frames_dir.mkdir()
             for index, frame in enumerate(filmed):
                 Image.fromarray(frame).save(frames_dir / f"{index:04d}.png")
-            training_rows = figure_rows(training_camera.render(joints, "front"))
+            training = training_camera.render(joints, "front")                              # (ceil(T / 2), 64, 64, 3)
             files = {OURS: write_video(folder / f"{clip_id}-ours.mp4", filmed, fps=20)}
             files.update({name: encode(args.ffmpeg, frames_dir, folder / f"{clip_id}{suffix}", options)
                           for name, (suffix, options) in FORMATS.items()})
             files[PILLOW_GIF] = pillow_gif(filmed, folder / f"{clip_id}-pillow.gif")
             for name, path in files.items():
                 views = read_style_video(path, scale.render)                                # (2, T, 64, 64, 3)
-                rows_off[name].append(int(np.abs(figure_rows(views[0]) - training_rows).max()))
+                rows_apart[name].append(rows_off(views[0], training))
                 read[name][clip_id] = StyleReference(reference.name, clip_id, clip_features(backbone, views, scale.video.feature_batch))
                 first_file.setdefault(name, path)
         results = {"ffmpeg": version, "clips": len(references), "scale": scale.name, "seed": scale.seed, "formats": {}}
         for name in read:
             reading = stage1_reading(dualae, read[name], references, data.styles)
             distances = [token_distance(model, references[c], read[name][c]) for c in references]
-            results["formats"][name] = {"rows_off_median_px": float(np.median(rows_off[name])), "rows_off_max_px": max(rows_off[name]),
+            results["formats"][name] = {"rows_off_median_px": float(np.median(rows_apart[name])), "rows_off_max_px": max(rows_apart[name]),
                                         "stage1_head_accuracy": reading["head_accuracy"],
                                         "token_distance_median": float(np.median(distances))}
-            print(f"{name:48s} rows off {np.median(rows_off[name]):.0f} px (max {max(rows_off[name])}), Stage 1 head "
+            print(f"{name:48s} rows off {np.median(rows_apart[name]):.1f} px (max {max(rows_apart[name]):.1f}), Stage 1 head "
                   f"{reading['head_accuracy']:.2f}, token distance {np.median(distances):.3f}", flush=True)
         if args.sample:
             for name, path in first_file.items():
